@@ -1,0 +1,252 @@
+"""Compiled loops: one over points (particles), one over segments (contacts).
+
+Each loop touches only the voxels inside the cutoff of its point or segment and
+accumulates into a private grid per thread chunk (no atomics); the chunks are
+summed afterwards.  Kernel codes are those of :mod:`cg.kernel`.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+GAUSSIAN, LUCY, HEAVISIDE = 0, 1, 2
+
+# 16-point Gauss–Legendre on [-1, 1] for the Lucy line integral
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
+
+
+@njit(cache=True, inline="always")
+def _index_range(lo, hi, o, h, n):
+    """Voxel indices whose centres o + (i + ½) h lie in [lo, hi]."""
+    i0 = int(math.ceil((lo - o) / h - 0.5))
+    i1 = int(math.floor((hi - o) / h - 0.5))
+    if i0 < 0:
+        i0 = 0
+    if i1 > n - 1:
+        i1 = n - 1
+    return i0, i1
+
+
+@njit(cache=True, inline="always")
+def _phi_grad(code, r2, norm, R, c):
+    """φ(r) and g with ∇φ(x − X) = g · (x − X)."""
+    if code == GAUSSIAN:
+        phi = norm * math.exp(-0.5 * r2 / (R * R))
+        return phi, -phi / (R * R)
+    elif code == LUCY:
+        q = math.sqrt(r2) / c
+        om = 1.0 - q
+        return norm * (1.0 + 3.0 * q) * om * om * om, -12.0 * norm * om * om / (c * c)
+    else:
+        return norm, 0.0
+
+
+def _chunks(n, nchunk):
+    b = np.linspace(0, n, nchunk + 1).astype(np.int64)
+    return b[:-1].copy(), b[1:].copy()
+
+
+@njit(parallel=True, cache=True)
+def _point_sums(pos, w, ngrad, origin, h, shape, code, R, c, norm, gscale, starts, ends):
+    nq = w.shape[1]
+    nch = nq + 3 * ngrad
+    nchunk = starts.shape[0]
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    acc = np.zeros((nchunk, nx, ny, nz, nch))
+    c2 = c * c
+    m = int(2.0 * c / min(h[0], min(h[1], h[2]))) + 3
+    for t in prange(nchunk):
+        a = acc[t]
+        dx = np.empty(m)
+        dy = np.empty(m)
+        dz = np.empty(m)
+        ex = np.empty(m)
+        ey = np.empty(m)
+        ez = np.empty(m)
+        for p in range(starts[t], ends[t]):
+            X0, X1, X2 = pos[p, 0], pos[p, 1], pos[p, 2]
+            i0, i1 = _index_range(X0 - c, X0 + c, origin[0], h[0], nx)
+            j0, j1 = _index_range(X1 - c, X1 + c, origin[1], h[1], ny)
+            k0, k1 = _index_range(X2 - c, X2 + c, origin[2], h[2], nz)
+            if i0 > i1 or j0 > j1 or k0 > k1:
+                continue
+            for i in range(i0, i1 + 1):
+                d = origin[0] + (i + 0.5) * h[0] - X0
+                dx[i - i0] = d
+                ex[i - i0] = math.exp(-0.5 * d * d / (R * R))
+            for j in range(j0, j1 + 1):
+                d = origin[1] + (j + 0.5) * h[1] - X1
+                dy[j - j0] = d
+                ey[j - j0] = math.exp(-0.5 * d * d / (R * R))
+            for k in range(k0, k1 + 1):
+                d = origin[2] + (k + 0.5) * h[2] - X2
+                dz[k - k0] = d
+                ez[k - k0] = math.exp(-0.5 * d * d / (R * R))
+            for i in range(i0, i1 + 1):
+                xi = dx[i - i0]
+                for j in range(j0, j1 + 1):
+                    yj = dy[j - j0]
+                    rxy = xi * xi + yj * yj
+                    if rxy >= c2:
+                        continue
+                    for k in range(k0, k1 + 1):
+                        zk = dz[k - k0]
+                        r2 = rxy + zk * zk
+                        if r2 >= c2:
+                            continue
+                        if code == GAUSSIAN:
+                            # separable exponentials: one exp per axis, not per voxel
+                            phi = norm * ex[i - i0] * ey[j - j0] * ez[k - k0]
+                            g = -phi / (R * R)
+                        else:
+                            phi, g = _phi_grad(code, r2, norm, R, c)
+                        v = a[i, j, k]
+                        for q in range(nq):
+                            v[q] += w[p, q] * phi
+                        if ngrad > 0:
+                            g *= gscale
+                            gx, gy, gz = g * xi, g * yj, g * zk
+                            for q in range(ngrad):
+                                wq = w[p, q]
+                                v[nq + 3 * q] += wq * gx
+                                v[nq + 3 * q + 1] += wq * gy
+                                v[nq + 3 * q + 2] += wq * gz
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _segment_weight(code, d0, d1, d2, l0, l1, l2, ll, ln, R, c, norm, glx, glw):
+    """ψ = ∫₀¹ φ(d − s l) ds of the truncated kernel, exact for Gaussian and Heaviside."""
+    c2 = c * c
+    dd = d0 * d0 + d1 * d1 + d2 * d2
+    if ln <= 1e-12 * c:
+        if dd >= c2:
+            return 0.0
+        phi, g = _phi_grad(code, dd, norm, R, c)
+        return phi
+    s0 = (d0 * l0 + d1 * l1 + d2 * l2) / ll
+    h2 = dd - s0 * s0 * ll
+    if h2 < 0.0:
+        h2 = 0.0
+    if h2 >= c2:
+        return 0.0
+    w = math.sqrt(c2 - h2) / ln
+    lo = s0 - w
+    hi = s0 + w
+    if lo < 0.0:
+        lo = 0.0
+    if hi > 1.0:
+        hi = 1.0
+    if hi <= lo:
+        return 0.0
+    if code == GAUSSIAN:
+        k = ln / (math.sqrt(2.0) * R)
+        return (norm * math.sqrt(0.5 * math.pi) * R / ln * math.exp(-0.5 * h2 / (R * R))
+                * (math.erf((hi - s0) * k) - math.erf((lo - s0) * k)))
+    elif code == HEAVISIDE:
+        return norm * (hi - lo)
+    else:
+        # r(s) has a kink at the foot point s0: integrate each side separately
+        acc = 0.0
+        a0 = lo
+        for part in range(2):
+            b0 = s0 if part == 0 else hi
+            if b0 > hi:
+                b0 = hi
+            if b0 <= a0:
+                continue
+            half = 0.5 * (b0 - a0)
+            mid = 0.5 * (b0 + a0)
+            for n in range(glx.shape[0]):
+                s = mid + half * glx[n]
+                r2 = h2 + (s - s0) * (s - s0) * ll
+                if r2 < c2:
+                    phi, g = _phi_grad(code, r2, norm, R, c)
+                    acc += glw[n] * phi * half
+            a0 = b0
+        return acc
+
+
+@njit(parallel=True, cache=True)
+def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, glx, glw):
+    """Σ_c wt_c ψ_c(x) for segments from p0 along l; wt (M, nq) (e.g. the 9 products −f⊗l)."""
+    nq = wt.shape[1]
+    nchunk = starts.shape[0]
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    acc = np.zeros((nchunk, nx, ny, nz, nq))
+    c2 = c * c
+    for t in prange(nchunk):
+        a = acc[t]
+        for s in range(starts[t], ends[t]):
+            P0, P1, P2 = p0[s, 0], p0[s, 1], p0[s, 2]
+            l0, l1, l2 = l[s, 0], l[s, 1], l[s, 2]
+            ll = l0 * l0 + l1 * l1 + l2 * l2
+            ln = math.sqrt(ll)
+            i0, i1 = _index_range(min(P0, P0 + l0) - c, max(P0, P0 + l0) + c, origin[0], h[0], nx)
+            j0, j1 = _index_range(min(P1, P1 + l1) - c, max(P1, P1 + l1) + c, origin[1], h[1], ny)
+            k0, k1 = _index_range(min(P2, P2 + l2) - c, max(P2, P2 + l2) + c, origin[2], h[2], nz)
+            for i in range(i0, i1 + 1):
+                d0 = origin[0] + (i + 0.5) * h[0] - P0
+                for j in range(j0, j1 + 1):
+                    d1 = origin[1] + (j + 0.5) * h[1] - P1
+                    for k in range(k0, k1 + 1):
+                        d2 = origin[2] + (k + 0.5) * h[2] - P2
+                        psi = _segment_weight(code, d0, d1, d2, l0, l1, l2, ll, ln, R, c, norm, glx, glw)
+                        if psi == 0.0:
+                            continue
+                        v = a[i, j, k]
+                        for q in range(nq):
+                            v[q] += wt[s, q] * psi
+    return acc
+
+
+def _order(points, origin, h):
+    """Sort by voxel column so each chunk writes a compact region of its private grid."""
+    if points.shape[0] == 0:
+        return np.arange(0)
+    idx = np.floor((points - origin) / h).astype(np.int64)
+    return np.lexsort((idx[:, 2], idx[:, 1], idx[:, 0]))
+
+
+def _nchunk(n):
+    return max(1, min(numba.get_num_threads(), n))
+
+
+def point_sums(pos, w, ngrad, grid, kernel):
+    """Σ_a w_a φ(x − X_a) and (first ``ngrad`` weights) Σ_a w_a ∇φ(x − X_a) on ``grid``.
+
+    Returns an array of shape (*grid.shape, nq + 3·ngrad)."""
+    origin = np.asarray(grid.origin, float)
+    h = np.asarray(grid.spacing, float)
+    shape = np.asarray(grid.shape, np.int64)
+    nq = w.shape[1]
+    if pos.shape[0] == 0:
+        return np.zeros((*grid.shape, nq + 3 * ngrad))
+    order = _order(pos, origin, h)
+    pos = np.ascontiguousarray(pos[order])
+    w = np.ascontiguousarray(w[order])
+    starts, ends = _chunks(pos.shape[0], _nchunk(pos.shape[0]))
+    acc = _point_sums(pos, w, int(ngrad), origin, h, shape, kernel.code, kernel.width,
+                      kernel.cutoff, kernel.norm, kernel.gradient_scale, starts, ends)
+    return acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]
+
+
+def segment_sums(p0, l, wt, grid, kernel):
+    """Σ_c wt_c ψ_c(x) with ψ_c the kernel integrated along the segment p0_c → p0_c + l_c."""
+    origin = np.asarray(grid.origin, float)
+    h = np.asarray(grid.spacing, float)
+    shape = np.asarray(grid.shape, np.int64)
+    nq = wt.shape[1]
+    if p0.shape[0] == 0:
+        return np.zeros((*grid.shape, nq))
+    order = _order(p0 + 0.5 * l, origin, h)
+    p0 = np.ascontiguousarray(p0[order])
+    l = np.ascontiguousarray(l[order])
+    wt = np.ascontiguousarray(wt[order])
+    starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0]))
+    acc = _segment_sums(p0, l, wt, origin, h, shape, kernel.code, kernel.width, kernel.cutoff,
+                        kernel.norm, starts, ends, _GL_X, _GL_W)
+    return acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]

@@ -1,0 +1,97 @@
+"""Benchmark of the field loops on the synthetic lattice of issue #2 (``make bench``).
+
+47³ = 103 823 spheres (r = 0.5) on a cubic lattice of spacing 0.99 jittered by
+0.002, velocities N(0, 0.01), the 304 842 nearest-neighbour contacts with force
+magnitude U(0.5, 1.5) along the branch plus N(0, 0.1) noise; every field on a 50³
+grid spanning the lattice, R = 1.0, reference = the unjittered lattice.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import time
+
+import numba
+import numpy as np
+
+from .fields import coarse_grain
+from .frame import Frame
+from .grid import Grid
+from .kernel import Gaussian
+
+
+def lattice_frame(n=47, a=0.99, jitter=0.002, seed=1):
+    rng = np.random.default_rng(seed)
+    g = np.arange(n) * a
+    X0 = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    X = X0 + rng.uniform(-jitter, jitter, X0.shape)
+    V = rng.normal(0.0, 0.01, X0.shape)
+    idx = np.arange(n ** 3).reshape(n, n, n)
+    pi, pj = [], []
+    for ax in range(3):
+        sl_a = [slice(None)] * 3
+        sl_b = [slice(None)] * 3
+        sl_a[ax], sl_b[ax] = slice(1, None), slice(None, -1)
+        pi.append(idx[tuple(sl_a)].ravel())
+        pj.append(idx[tuple(sl_b)].ravel())
+    pi, pj = np.concatenate(pi), np.concatenate(pj)
+    br = X[pi] - X[pj]
+    nrm = br / np.linalg.norm(br, axis=1)[:, None]
+    f = rng.uniform(0.5, 1.5, len(pi))[:, None] * nrm + rng.normal(0.0, 0.1, br.shape)
+    m = np.full(len(X), 1.0)
+    r = np.full(len(X), 0.5)
+    frame = Frame(positions=X, velocities=V, radii=r, masses=m, pair_i=pi, pair_j=pj,
+                  pair_force=f, source="synthetic lattice")
+    ref = Frame(positions=X0, velocities=np.zeros_like(X0), radii=r, masses=m, source="lattice")
+    return frame, ref
+
+
+def run(repeat=3, shape=50, width=1.0):
+    frame, ref = lattice_frame()
+    lo, hi = frame.positions.min(axis=0), frame.positions.max(axis=0)
+    grid = Grid(lo, (hi - lo) / shape, (shape,) * 3)
+    kernel = Gaussian(width)
+    t0 = time.perf_counter()
+    coarse_grain(frame, grid, kernel, reference=ref)        # JIT warm-up (or cache load)
+    warm = time.perf_counter() - t0
+    best, best_tm = np.inf, None
+    for _ in range(repeat):
+        tm = {}
+        t0 = time.perf_counter()
+        fields = coarse_grain(frame, grid, kernel, reference=ref, timings=tm)
+        dt = time.perf_counter() - t0
+        if dt < best:
+            best, best_tm = dt, tm
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    n_items = frame.n_particles + frame.n_contacts
+    res = {
+        "particles": frame.n_particles, "contacts": frame.n_contacts, "grid": list(grid.shape),
+        "threads": numba.get_num_threads(), "first_call_s": warm,
+        "time_per_group_s": best_tm, "total_s": best,
+        "items_per_s": n_items / best, "peak_rss_MB": peak, "fields": len(fields),
+    }
+    return res
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", help="also write the figures to this JSON file")
+    a = ap.parse_args(argv)
+    res = run(a.repeat)
+    print(f"synthetic lattice: {res['particles']} particles, {res['contacts']} contacts, "
+          f"grid {res['grid']}, {res['threads']} threads")
+    print(f"first call (JIT compile or cache load): {res['first_call_s']:.2f} s")
+    for k, v in res["time_per_group_s"].items():
+        print(f"  {k:10s} {v:7.3f} s")
+    print(f"total (best of {a.repeat}): {res['total_s']:.3f} s   "
+          f"{res['items_per_s'] / 1e6:.2f} M (particles+contacts)/s")
+    print(f"peak memory (max RSS): {res['peak_rss_MB']:.0f} MB")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(res, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

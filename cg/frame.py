@@ -1,0 +1,180 @@
+"""One frame data model shared by every reader and every field.
+
+Nothing engine-specific lives past ``cg.io``: a LIGGGHTS dump, a YADE export or
+a synthetic test case all become a :class:`Frame` of plain numpy arrays.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+
+class FrameError(ValueError):
+    """Raised when a frame's arrays are inconsistent (shape, NaN, index range)."""
+
+
+def _arr(name, a, shape_tail, dtype, source, n=None):
+    a = np.ascontiguousarray(a, dtype=dtype)
+    if a.ndim != 1 + len(shape_tail) or tuple(a.shape[1:]) != tuple(shape_tail):
+        want = "(n" + "".join(f", {s}" for s in shape_tail) + ")"
+        raise FrameError(f"{source}: {name} has shape {a.shape}, expected {want}")
+    if n is not None and a.shape[0] != n:
+        raise FrameError(f"{source}: {name} has {a.shape[0]} rows, expected {n}")
+    if a.dtype.kind == "f" and a.size and not np.isfinite(a).all():
+        bad = np.argwhere(~np.isfinite(a.reshape(a.shape[0], -1)))[0, 0]
+        raise FrameError(f"{source}: {name} has a non-finite value (row {bad})")
+    return a
+
+
+def _index(name, a, n_particles, source):
+    a = np.asarray(a)
+    if a.size and a.dtype.kind == "f":
+        if not np.all(np.isfinite(a)) or np.any(a != np.round(a)):
+            raise FrameError(f"{source}: {name} holds non-integer particle indices")
+    a = np.ascontiguousarray(a, dtype=np.int64)
+    if a.ndim != 1:
+        raise FrameError(f"{source}: {name} must be 1-D, has shape {a.shape}")
+    if a.size and (a.min() < 0 or a.max() >= n_particles):
+        bad = int(a[(a < 0) | (a >= n_particles)][0])
+        raise FrameError(f"{source}: {name} holds index {bad} outside 0..{n_particles - 1}")
+    return a
+
+
+@dataclass
+class Frame:
+    """Particles and contacts at one instant (SI units).
+
+    Pair contact ``k`` acts between particles ``i[k]`` and ``j[k]``;
+    ``pair_force[k]`` is the force **on i from j**; the branch vector is
+    ``l = X_i - X_j`` (``pair_branch`` overrides it, e.g. minimum-image
+    branches of periodic pairs).  Wall contact ``k`` presses particle
+    ``wall_particle[k]`` with ``wall_force[k]`` (force on the particle) at
+    ``wall_point[k]``.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
+    masses: np.ndarray
+    ids: Optional[np.ndarray] = None
+    time: float = 0.0
+    step: int = 0
+    pair_i: Optional[np.ndarray] = None
+    pair_j: Optional[np.ndarray] = None
+    pair_force: Optional[np.ndarray] = None
+    pair_point: Optional[np.ndarray] = None
+    pair_branch: Optional[np.ndarray] = None
+    wall_particle: Optional[np.ndarray] = None
+    wall_id: Optional[np.ndarray] = None
+    wall_force: Optional[np.ndarray] = None
+    wall_point: Optional[np.ndarray] = None
+    box: Optional[np.ndarray] = None          # (3, 2) lower/upper bounds
+    periodic: tuple = (False, False, False)
+    walls: Optional[dict] = None              # engine wall table row(s) for this step
+    source: str = "<memory>"                  # file(s) the frame was read from
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        src = self.source
+        self.positions = _arr("positions", self.positions, (3,), np.float64, src)
+        n = self.positions.shape[0]
+        self.velocities = _arr("velocities", self.velocities, (3,), np.float64, src, n)
+        self.radii = _arr("radii", self.radii, (), np.float64, src, n)
+        self.masses = _arr("masses", self.masses, (), np.float64, src, n)
+        if n and (self.masses.min() <= 0 or self.radii.min() <= 0):
+            raise FrameError(f"{src}: masses and radii must be positive")
+        if self.ids is None:
+            self.ids = np.arange(n, dtype=np.int64)
+        else:
+            self.ids = _index("ids", self.ids, np.iinfo(np.int64).max, src)
+            if self.ids.shape[0] != n:
+                raise FrameError(f"{src}: ids has {self.ids.shape[0]} rows, expected {n}")
+            if np.unique(self.ids).size != n:
+                raise FrameError(f"{src}: particle ids are not unique")
+        # pair contacts: all or nothing
+        pair = (self.pair_i, self.pair_j, self.pair_force)
+        if any(p is not None for p in pair) and not all(p is not None for p in pair):
+            raise FrameError(f"{src}: pair contacts need pair_i, pair_j and pair_force together")
+        if self.pair_i is None:
+            self.pair_i = np.zeros(0, np.int64)
+            self.pair_j = np.zeros(0, np.int64)
+            self.pair_force = np.zeros((0, 3))
+        self.pair_i = _index("pair_i", self.pair_i, n, src)
+        m = self.pair_i.shape[0]
+        self.pair_j = _index("pair_j", self.pair_j, n, src)
+        if self.pair_j.shape[0] != m:
+            raise FrameError(f"{src}: pair_j has {self.pair_j.shape[0]} rows, expected {m}")
+        self.pair_force = _arr("pair_force", self.pair_force, (3,), np.float64, src, m)
+        if self.pair_point is not None:
+            self.pair_point = _arr("pair_point", self.pair_point, (3,), np.float64, src, m)
+        if self.pair_branch is not None:
+            self.pair_branch = _arr("pair_branch", self.pair_branch, (3,), np.float64, src, m)
+        wall = (self.wall_particle, self.wall_force, self.wall_point)
+        if any(w is not None for w in wall) and not all(w is not None for w in wall):
+            raise FrameError(f"{src}: wall contacts need wall_particle, wall_force and wall_point together")
+        if self.wall_particle is None:
+            self.wall_particle = np.zeros(0, np.int64)
+            self.wall_force = np.zeros((0, 3))
+            self.wall_point = np.zeros((0, 3))
+        self.wall_particle = _index("wall_particle", self.wall_particle, n, src)
+        mw = self.wall_particle.shape[0]
+        self.wall_force = _arr("wall_force", self.wall_force, (3,), np.float64, src, mw)
+        self.wall_point = _arr("wall_point", self.wall_point, (3,), np.float64, src, mw)
+        if self.wall_id is None:
+            self.wall_id = np.zeros(mw, np.int64)
+        self.wall_id = np.ascontiguousarray(self.wall_id, dtype=np.int64)
+        if self.wall_id.shape != (mw,):
+            raise FrameError(f"{src}: wall_id has shape {self.wall_id.shape}, expected ({mw},)")
+        if self.box is not None:
+            self.box = np.asarray(self.box, dtype=np.float64).reshape(3, 2)
+        self.periodic = tuple(bool(p) for p in self.periodic)
+
+    # ------------------------------------------------------------------
+    @property
+    def n_particles(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def n_contacts(self) -> int:
+        return self.pair_i.shape[0]
+
+    @property
+    def n_wall_contacts(self) -> int:
+        return self.wall_particle.shape[0]
+
+    def branches(self) -> np.ndarray:
+        """Branch vectors l = X_i - X_j of the pair contacts (minimum image where given)."""
+        if self.pair_branch is not None:
+            return self.pair_branch
+        return self.positions[self.pair_i] - self.positions[self.pair_j]
+
+    def mean_diameter(self) -> float:
+        """Mass-weighted mean particle diameter d = Σ m 2r / Σ m."""
+        return float(2.0 * np.sum(self.masses * self.radii) / np.sum(self.masses))
+
+    def bounds(self) -> np.ndarray:
+        """(3, 2) bounds of the particle spheres (centres ± radii)."""
+        lo = (self.positions - self.radii[:, None]).min(axis=0)
+        hi = (self.positions + self.radii[:, None]).max(axis=0)
+        return np.stack([lo, hi], axis=1)
+
+    def displacements(self, reference: "Frame") -> np.ndarray:
+        """U = X(t) - X(ref), particles matched by id (every id must be in ``reference``)."""
+        order = np.argsort(reference.ids)
+        sorted_ids = reference.ids[order]
+        k = np.searchsorted(sorted_ids, self.ids)
+        k = np.clip(k, 0, max(sorted_ids.size - 1, 0))
+        if sorted_ids.size == 0 or np.any(sorted_ids[k] != self.ids):
+            missing = self.ids[(sorted_ids.size == 0) | (sorted_ids[k] != self.ids)][0]
+            raise FrameError(f"{self.source}: particle id {missing} is not in the reference frame "
+                             f"({reference.source})")
+        u = self.positions - reference.positions[order[k]]
+        # minimum image across periodic directions
+        if self.box is not None and any(self.periodic):
+            span = self.box[:, 1] - self.box[:, 0]
+            for a in range(3):
+                if self.periodic[a]:
+                    u[:, a] -= span[a] * np.round(u[:, a] / span[a])
+        return u
