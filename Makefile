@@ -1,0 +1,56 @@
+# Coarse-graining DEM soil fields.  Every target installs what it needs, idempotently.
+SHELL      := /bin/bash
+PY_BOOT    ?= python3
+VENV       ?= .venv
+PY         := $(VENV)/bin/python
+STAMP      := $(VENV)/.installed
+SUDO       := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+DEB_PKGS   ?= liggghts paraview python3-paraview openmpi-bin
+SIZE       ?= full
+ENGINE     ?= liggghts
+NP         ?= 2
+RESULTS    ?= results
+RUNS       ?= runs
+export OMPI_ALLOW_RUN_AS_ROOT := 1
+export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
+
+.PHONY: help deb venv test bench iso-test iso-cubic-test gravity-test gravity-cubic-test \
+        triax-test shear-test all-tests clean
+
+help:
+	@echo "make iso-test      isotropic compression test (i), end to end (SIZE=full|small)"
+	@echo "make test          unit + smoke tests (pytest)"
+	@echo "make bench         field-loop benchmark (103 823 particles, 304 842 contacts, 50^3 grid)"
+
+# Debian packages (LIGGGHTS engine, ParaView for the pvpython check); skipped when present
+deb:
+	@missing=""; for p in $(DEB_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing Debian packages:$$missing"; \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	fi
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PY_BOOT) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test,dask]'
+	@touch $@
+
+venv: $(STAMP)
+
+test: deb venv
+	@$(PY) -m pytest -q tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+bench: venv
+	$(PY) -m cg.bench
+
+# --- thesis test suite (pipelines/) ------------------------------------------------------
+iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test: deb venv
+	$(PY) -m pipelines.run $(@:-test=) --size $(SIZE) --engine $(ENGINE) --np $(NP) \
+	      --runs $(RUNS) --results $(RESULTS)
+
+all-tests: iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test
+
+clean:
+	rm -rf $(RESULTS) .pytest_cache

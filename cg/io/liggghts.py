@@ -1,0 +1,1259 @@
+"""LIGGGHTS-PUBLIC 3.8 text dumps -> :class:`cg.Frame`.
+
+Three kinds of file are read:
+
+* ``dump custom`` particle files (``ITEM: NUMBER OF ATOMS`` ... ``ITEM: ATOMS id type x y z ...``),
+  one or many frames per file, plain or gzip-compressed (detected from the content);
+  columns are found by header name, in any order.
+* ``dump local`` files of ``compute pair/gran/local`` (particle-particle contacts) and
+  ``compute wall/gran/local`` (particle-mesh-wall contacts).  Their header only says
+  ``c_cpl[1] c_cpl[2] ...``: what each column means follows from the keywords the compute
+  was created with, in an order fixed by the compute (see below), not the order in which the
+  keywords were written.
+* ``fix print`` wall logs (a ``# name name ...`` title line, then rows of numbers).
+
+Contact column layouts
+----------------------
+Verified (1) in ``src/compute_pair_gran_local.cpp`` of LIGGGHTS-PUBLIC (``init_cpgl``,
+``post_force_pp``/``post_force_pw``; the older ``add_pair``/``add_wall_1/2`` versions write
+the same order) and (2) on output of the installed LIGGGHTS 3.8.0 binary: keywords given as
+``contactPoint delta force_tangential force id vel pos torque contactArea force_normal``
+came out in the order below (32 columns), the wall compute with
+``force delta id vel pos force_normal`` gave 22 columns in the order below, the compute
+without keywords gave 25 columns (pair and wall, ``hertz tangential history``: history
+width 3), and a wall ``contactPoint`` keyword adds 3 columns that stay zero.  Checks on that
+output: ``pos_i``/``vel_i`` equal the particle dump, ``delta`` and ``contactPoint`` equal
+the formulas below, per-particle sums of the dumped pair + wall forces plus gravity equal
+the dumped ``fx fy fz`` (median error 7e-6 N at forces ~0.1 N, for particles touching no
+primitive wall: primitive walls give no rows), and ``force`` is the force on ``i``
+(``f.(x_i-x_j) > 0`` for 99 % of the contacts).  On the project's own runs
+(tests/data/liggghts) the per-mesh sums of wall-contact forces equal minus the mesh
+``stress`` forces of the wall log to 1e-4, with mesh index = position in ``meshes``.
+
+``compute pair/gran/local`` (one row per pair ``i``-``j``; ``i`` is a local atom):
+
+=================  =====  ================================================================
+keyword            cols   content
+=================  =====  ================================================================
+pos                6      x_i (3), x_j (3), both remapped into the periodic box
+vel                6      v_i (3), v_j (3)
+id                 3      id_i, id_j, periodic flag (1: i or j is a periodic ghost)
+force              3      force on i from j
+force_normal       3      its component along x_j - x_i
+force_tangential   3      force - force_normal
+torque             3      torque on i
+torque_normal      3
+torque_tangential  3
+history            dnum   contact history (3 for ``hertz tangential history``)
+contactArea        1
+delta              1      overlap r_i + r_j - |x_i - x_j|
+contactPoint       3      (x_i r_j + x_j r_i) / (r_i + r_j) with the ghost image of j
+ms_id              2      multisphere body ids
+heatFlux           1      always the last column
+=================  =====  ================================================================
+
+``compute wall/gran/local`` (one row per particle-mesh-triangle contact):
+
+=================  =====  ================================================================
+pos                6      contact point (3), particle centre (3)
+vel                6      wall velocity (3), particle velocity (3)
+id                 3      mesh index (order of ``meshes`` in the ``wall/gran`` fix), triangle
+                          index, particle id
+force              3      force on the particle from the wall
+force_normal ...   3 each as for pairs (normal = wall normal)
+history            dnum
+contactArea, delta 1 each
+contactPoint       3      reserved but NOT written by LIGGGHTS 3.8 (zeros): the contact point
+                          is the first ``pos`` triple
+ms_id              2
+heatFlux           1
+=================  =====  ================================================================
+
+Without ``pair_keywords`` / ``wall_keywords`` the layout is inferred from the number of
+columns among :data:`KNOWN_PAIR_LAYOUTS` / :data:`KNOWN_WALL_LAYOUTS` (layouts of equal
+width are told apart by the id columns, which must hold integers that are particle ids);
+a width that fits none, or several, raises :class:`DumpError`.
+"""
+from __future__ import annotations
+
+import glob as _glob
+import gzip
+import io
+import os
+import re
+import zlib
+from dataclasses import dataclass
+from itertools import islice
+from typing import Iterable, Iterator, Optional, Sequence, Union
+
+import numpy as np
+
+from ..frame import Frame, FrameError
+from .errors import DumpError
+
+__all__ = [
+    "DumpError", "Snapshot", "Layout", "WallLog",
+    "PAIR_KEYWORDS", "WALL_KEYWORDS", "KNOWN_PAIR_LAYOUTS", "KNOWN_WALL_LAYOUTS",
+    "contact_layout", "expand_paths",
+    "iter_dump", "read_dump", "iter_dump_custom", "read_dump_custom",
+    "iter_dump_local", "read_dump_local",
+    "read_frame", "iter_frames", "list_steps", "read_wall_log", "info",
+]
+
+PathLike = Union[str, os.PathLike]
+Files = Union[PathLike, Sequence[PathLike]]
+
+# ----------------------------------------------------------------------------------------
+# contact layouts
+# ----------------------------------------------------------------------------------------
+#: keyword -> sub-fields (name, width) in output order, ``None`` width = history (dnum)
+_PAIR_FIELDS = {
+    "pos": (("pos_i", 3), ("pos_j", 3)),
+    "vel": (("vel_i", 3), ("vel_j", 3)),
+    "id": (("id_i", 1), ("id_j", 1), ("periodic", 1)),
+    "force": (("force", 3),),
+    "force_normal": (("force_normal", 3),),
+    "force_tangential": (("force_tangential", 3),),
+    "torque": (("torque", 3),),
+    "torque_normal": (("torque_normal", 3),),
+    "torque_tangential": (("torque_tangential", 3),),
+    "history": (("history", None),),
+    "contactArea": (("contactArea", 1),),
+    "delta": (("delta", 1),),
+    "contactPoint": (("contactPoint", 3),),
+    "ms_id": (("ms_id_i", 1), ("ms_id_j", 1)),
+    "heatFlux": (("heatFlux", 1),),
+}
+_WALL_FIELDS = dict(_PAIR_FIELDS)
+_WALL_FIELDS.update({
+    "pos": (("point", 3), ("pos", 3)),
+    "vel": (("wall_vel", 3), ("vel", 3)),
+    "id": (("mesh", 1), ("triangle", 1), ("id", 1)),
+    "contactPoint": (("unused_contactPoint", 3),),
+    "ms_id": (("unused_ms_id", 1), ("ms_id", 1)),
+})
+_ORDER = tuple(_PAIR_FIELDS)
+_DEFAULT_HISTORY = 3
+
+#: keyword -> number of columns, in the compute's output order (history: 3 for hertz/history)
+PAIR_KEYWORDS = {k: sum(w or _DEFAULT_HISTORY for _, w in v) for k, v in _PAIR_FIELDS.items()}
+WALL_KEYWORDS = {k: sum(w or _DEFAULT_HISTORY for _, w in v) for k, v in _WALL_FIELDS.items()}
+
+#: layouts tried when no keywords are given (width -> meaning); equal widths are resolved
+#: from the data (the id columns must hold integer particle ids)
+KNOWN_PAIR_LAYOUTS = (
+    ("id", "force"),                                                            # 6
+    ("id", "force", "contactPoint"),                                            # 9
+    ("pos", "id", "force"),                                                     # 12
+    ("pos", "id", "force", "contactPoint"),                                     # 15 (sims/)
+    ("pos", "vel", "id", "force"),                                              # 18
+    ("pos", "vel", "id", "force", "contactPoint"),                              # 21
+    ("pos", "id", "force", "force_normal", "force_tangential", "contactPoint"),  # 21
+    ("pos", "vel", "id", "force", "delta", "contactPoint"),                     # 22 (examples)
+    ("pos", "vel", "id", "force", "force_normal", "force_tangential"),          # 24
+    ("pos", "vel", "id", "force", "torque", "history", "contactArea"),          # 25 (default)
+    ("pos", "vel", "id", "force", "force_normal", "force_tangential", "delta",
+     "contactPoint"),                                                           # 28 (examples)
+    ("pos", "vel", "id", "force", "force_normal", "force_tangential", "torque", "delta",
+     "contactPoint"),                                                           # 31
+    ("pos", "vel", "id", "force", "force_normal", "force_tangential", "torque",
+     "torque_normal", "torque_tangential", "contactArea", "delta", "contactPoint"),  # 38
+)
+KNOWN_WALL_LAYOUTS = (
+    ("pos", "id", "force"),                                                     # 12 (sims/)
+    ("pos", "id", "force", "contactPoint"),                                     # 15
+    ("pos", "vel", "id", "force"),                                              # 18 (examples)
+    ("pos", "vel", "id", "force", "delta"),                                     # 19
+    ("pos", "vel", "id", "force", "force_normal", "force_tangential"),          # 24
+    ("pos", "vel", "id", "force", "torque", "history", "contactArea"),          # 25 (default)
+)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Column layout of one ``pair/gran/local`` or ``wall/gran/local`` compute."""
+
+    kind: str                 # 'pair' | 'wall'
+    keywords: tuple           # canonical output order
+    width: int                # number of compute columns
+    fields: dict              # field name -> (start, stop) compute column range
+
+    def describe(self) -> str:
+        return f"{self.width} = {' '.join(self.keywords)}"
+
+
+def contact_layout(kind: str, keywords) -> Layout:
+    """The :class:`Layout` of a ``pair`` or ``wall`` compute created with ``keywords``.
+
+    ``keywords`` is a list (or a whitespace/comma separated string) of compute keywords
+    in any order; ``history`` takes its width as ``history:N`` (default 3).
+    Raises ``ValueError`` for an unknown keyword.
+    """
+    if kind not in ("pair", "wall"):
+        raise ValueError(f"contact layout kind must be 'pair' or 'wall', not {kind!r}")
+    table = _PAIR_FIELDS if kind == "pair" else _WALL_FIELDS
+    if isinstance(keywords, str):
+        keywords = re.split(r"[\s,]+", keywords.strip())
+    wanted = {}
+    for kw in keywords:
+        if not kw:
+            continue
+        name, _, arg = str(kw).replace("=", ":").partition(":")
+        if name not in table:
+            raise ValueError(f"unknown {kind}/gran/local keyword {name!r} "
+                             f"(known: {' '.join(_ORDER)})")
+        if arg:
+            if name != "history" or not arg.isdigit():
+                raise ValueError(f"bad {kind}/gran/local keyword {kw!r}")
+        wanted[name] = int(arg) if arg else (_DEFAULT_HISTORY if name == "history" else None)
+    if not wanted:
+        raise ValueError(f"no {kind}/gran/local keywords given")
+    fields, n, canon = {}, 0, []
+    for name in _ORDER:
+        if name not in wanted:
+            continue
+        canon.append(name if name != "history" or wanted[name] == _DEFAULT_HISTORY
+                     else f"history:{wanted[name]}")
+        for fname, w in table[name]:
+            w = wanted[name] if w is None else w
+            fields[fname] = (n, n + w)
+            n += w
+    return Layout(kind, tuple(canon), n, fields)
+
+
+_KNOWN = {
+    "pair": tuple(contact_layout("pair", k) for k in KNOWN_PAIR_LAYOUTS),
+    "wall": tuple(contact_layout("wall", k) for k in KNOWN_WALL_LAYOUTS),
+}
+
+# ----------------------------------------------------------------------------------------
+# low-level block reader
+# ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Header:
+    path: str
+    line: int                 # line number of 'ITEM: TIMESTEP'
+    step: int
+    n: int
+    count_label: str          # 'ATOMS', 'ENTRIES', 'CONTACTS', ...
+    label: str                # label of the data item
+    box: np.ndarray           # (3, 2)
+    boundary: tuple           # ('pp', 'ff', 'fm')
+    columns: list
+    data_line: int            # line number of the first data row
+    time: Optional[float] = None
+    triclinic: bool = False
+
+    @property
+    def kind(self) -> str:
+        return "custom" if self.count_label == "ATOMS" and self.label == "ATOMS" else "local"
+
+    @property
+    def periodic(self) -> tuple:
+        return tuple(b == "pp" for b in self.boundary)
+
+
+@dataclass
+class Snapshot:
+    """One frame of a dump file as read: header and the raw numeric table."""
+
+    path: str
+    step: int
+    kind: str                 # 'custom' | 'local'
+    label: str                # data item label (ATOMS, ENTRIES, CONTACTS, ...)
+    box: np.ndarray           # (3, 2)
+    boundary: tuple
+    periodic: tuple
+    columns: list
+    data: np.ndarray          # (n, len(columns))
+    line: int                 # line of 'ITEM: TIMESTEP'
+    time: Optional[float] = None
+
+    @property
+    def n(self) -> int:
+        return self.data.shape[0]
+
+    def column(self, name: str) -> np.ndarray:
+        try:
+            return self.data[:, self.columns.index(name)]
+        except ValueError:
+            raise DumpError(f"{self.path}: step {self.step}: missing column {name!r} "
+                            f"(columns: {' '.join(self.columns)})") from None
+
+
+def _is_gzip(path: str) -> bool:
+    with open(path, "rb") as fh:
+        return fh.read(2) == b"\x1f\x8b"
+
+
+class _Reader:
+    """Sequential frame reader of one file (header, then data parsed or skipped)."""
+
+    def __init__(self, path: PathLike):
+        self.path = str(path)
+        try:
+            gz = _is_gzip(self.path)
+            raw = gzip.open(self.path, "rb") if gz else open(self.path, "rb")
+        except FileNotFoundError:
+            raise DumpError(f"{self.path}: no such file") from None
+        except IsADirectoryError:
+            raise DumpError(f"{self.path}: is a directory, not a dump file") from None
+        except OSError as e:
+            raise DumpError(f"{self.path}: cannot open ({e.strerror or e})") from None
+        self._f = io.TextIOWrapper(raw, encoding="ascii", errors="replace")
+        self.lineno = 0
+        self.frames = 0
+
+    def close(self):
+        try:
+            self._f.close()
+        except Exception:  # pragma: no cover - closing a broken gzip stream
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _err(self, msg, line=None):
+        where = f"line {line}: " if line else ""
+        return DumpError(f"{self.path}: {where}{msg}")
+
+    def _readline(self) -> str:
+        try:
+            s = self._f.readline()
+        except (OSError, EOFError, zlib.error) as e:
+            raise self._err(f"corrupt or truncated gzip data near line {self.lineno + 1} ({e})") from None
+        if s:
+            self.lineno += 1
+        return s
+
+    def _readlines(self, n: int) -> list:
+        try:
+            lines = list(islice(self._f, n))
+        except (OSError, EOFError, zlib.error) as e:
+            raise self._err(f"corrupt or truncated gzip data after line {self.lineno} ({e})") from None
+        self.lineno += len(lines)
+        return lines
+
+    def _need(self, what, step):
+        s = self._readline()
+        if not s:
+            raise self._err(f"truncated frame at step {step}: file ends while reading {what}")
+        return s
+
+    def next_header(self) -> Optional[_Header]:
+        # skip blank lines between frames
+        while True:
+            s = self._readline()
+            if not s:
+                if self.frames == 0:
+                    raise self._err("empty file (no 'ITEM: TIMESTEP')")
+                return None
+            if s.strip():
+                break
+        first = self.lineno
+        step = n = count_label = box = boundary = tm = None
+        triclinic = False
+        while True:
+            t = s.strip()
+            if not t.startswith("ITEM:"):
+                raise self._err(f"expected an 'ITEM:' line, found {t[:60]!r}"
+                                + ("" if self.frames or step is not None else
+                                   " (not a LIGGGHTS dump file?)"), self.lineno)
+            item = t[5:].strip()
+            if item == "TIMESTEP":
+                v = self._need("TIMESTEP", step).split()
+                try:
+                    step = int(v[0])
+                except (ValueError, IndexError):
+                    raise self._err(f"TIMESTEP value {' '.join(v)!r} is not an integer",
+                                    self.lineno) from None
+            elif item in ("TIME", "UNITS"):
+                v = self._need(item, step).strip()
+                if item == "TIME":
+                    try:
+                        tm = float(v)
+                    except ValueError:
+                        raise self._err(f"TIME value {v!r} is not a number", self.lineno) from None
+            elif item.startswith("NUMBER OF"):
+                count_label = item[len("NUMBER OF"):].strip() or "ENTRIES"
+                v = self._need(item, step).split()
+                try:
+                    n = int(v[0])
+                    if n < 0:
+                        raise ValueError
+                except (ValueError, IndexError):
+                    raise self._err(f"NUMBER OF {count_label} value {' '.join(v)!r} is not a "
+                                    "non-negative integer", self.lineno) from None
+            elif item.startswith("BOX BOUNDS"):
+                toks = item.split()[2:]
+                triclinic = any(tk in ("xy", "xz", "yz") for tk in toks)
+                flags = [tk for tk in toks if tk not in ("xy", "xz", "yz")]
+                boundary = tuple(flags[:3]) if len(flags) >= 3 else ("ff", "ff", "ff")
+                box = np.zeros((3, 2))
+                for a in range(3):
+                    v = self._need("BOX BOUNDS", step).split()
+                    try:
+                        box[a] = [float(v[0]), float(v[1])]
+                    except (ValueError, IndexError):
+                        raise self._err(f"bad BOX BOUNDS line {' '.join(v)!r}", self.lineno) from None
+                if not np.isfinite(box).all():
+                    raise self._err("non-finite BOX BOUNDS", self.lineno)
+            else:
+                # the data item: 'ATOMS id type x ...', 'ENTRIES c_1[1] ...', label of dump local
+                parts = item.split()
+                missing = [w for w, v in (("TIMESTEP", step), ("NUMBER OF", n), ("BOX BOUNDS", box))
+                           if v is None]
+                if missing:
+                    raise self._err(f"frame header lacks ITEM: {', '.join(missing)} before "
+                                    f"'ITEM: {item[:40]}'", self.lineno)
+                label, columns = (parts[0] if parts else ""), parts[1:]
+                if not columns:
+                    raise self._err(f"'ITEM: {label}' names no columns", self.lineno)
+                self.frames += 1
+                return _Header(self.path, first, step, n, count_label, label, box, boundary,
+                               columns, self.lineno + 1, tm, triclinic)
+            s = self._readline()
+            if not s:
+                raise self._err(f"truncated frame at step {step}: file ends inside the header")
+
+    def _check_rows(self, h: _Header, lines: list):
+        if len(lines) < h.n:
+            raise self._err(f"truncated frame at step {h.step}: NUMBER OF {h.count_label} is "
+                            f"{h.n} but the file ends after {len(lines)} rows")
+        for k, s in enumerate(lines):
+            if s.startswith("ITEM"):
+                raise self._err(f"truncated frame at step {h.step}: NUMBER OF {h.count_label} "
+                                f"is {h.n} but only {k} rows come before the next 'ITEM:'",
+                                h.data_line + k)
+
+    def skip_data(self, h: _Header):
+        done = 0
+        while done < h.n:
+            chunk = min(h.n - done, 65536)
+            lines = self._readlines(chunk)
+            for k, s in enumerate(lines):
+                if s.startswith("ITEM"):
+                    raise self._err(f"truncated frame at step {h.step}: NUMBER OF "
+                                    f"{h.count_label} is {h.n} but only {done + k} rows come "
+                                    "before the next 'ITEM:'", h.data_line + done + k)
+            if len(lines) < chunk:
+                raise self._err(f"truncated frame at step {h.step}: NUMBER OF {h.count_label} "
+                                f"is {h.n} but the file ends after {done + len(lines)} rows")
+            done += chunk
+
+    def read_data(self, h: _Header) -> np.ndarray:
+        lines = self._readlines(h.n)
+        self._check_rows(h, lines)
+        return _parse_table(lines, h.columns, self.path, h.data_line, f"step {h.step}: ")
+
+
+def _parse_table(lines, columns, path, first_line, ctx=""):
+    """Parse rows of numbers (numpy speed), naming the first bad line on error."""
+    ncol = len(columns)
+    if not lines:
+        return np.zeros((0, ncol))
+    try:
+        data = np.loadtxt(lines, dtype=np.float64, comments=None, ndmin=2)
+        ok = data.shape == (len(lines), ncol)
+    except ValueError:
+        ok = False
+    if not ok:
+        for k, s in enumerate(lines):
+            toks = s.split()
+            if len(toks) != ncol:
+                raise DumpError(f"{path}: line {first_line + k}: {ctx}{len(toks)} values, but the "
+                                f"header names {ncol} columns")
+            for c, tk in enumerate(toks):
+                try:
+                    float(tk)
+                except ValueError:
+                    raise DumpError(f"{path}: line {first_line + k}: {ctx}column {columns[c]!r} "
+                                    f"holds non-numeric value {tk[:40]!r}") from None
+        raise DumpError(f"{path}: line {first_line}: {ctx}cannot parse the table")  # pragma: no cover
+    fin = np.isfinite(data)
+    if not fin.all():
+        r, c = np.argwhere(~fin)[0]
+        raise DumpError(f"{path}: line {first_line + r}: {ctx}column {columns[c]!r} holds "
+                        f"non-finite value {lines[r].split()[c]!r}")
+    return data
+
+
+# ----------------------------------------------------------------------------------------
+# file sets
+# ----------------------------------------------------------------------------------------
+
+def _natural_key(p: str):
+    return [(0, int(t), "") if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", p)]
+
+
+def expand_paths(files: Files, what: str = "files") -> list:
+    """Paths of a glob pattern, a single path or a list of paths/patterns, sorted by the
+    numbers in their names (``part.1000.dump`` before ``part.10000.dump``)."""
+    if isinstance(files, (str, os.PathLike)):
+        items = [os.fspath(files)]
+    else:
+        items = [os.fspath(f) for f in files]
+        if not items:
+            raise DumpError(f"<no {what}>: empty list of {what}")
+    out = []
+    for it in items:
+        if os.path.exists(it) or not any(ch in it for ch in "*?["):
+            out.append(it)
+            continue
+        hits = _glob.glob(it)
+        if not hits:
+            raise DumpError(f"{it}: no {what} match this pattern")
+        out.extend(hits)
+    seen, uniq = set(), []
+    for p in sorted(out, key=_natural_key):
+        if p not in seen:
+            seen.add(p)
+            uniq.append(p)
+    return uniq
+
+
+class _Stream:
+    """Headers of a sorted file set, one open file at a time."""
+
+    def __init__(self, paths, kind, role, check_order=True):
+        self.paths = list(paths)
+        self.kind, self.role, self.check_order = kind, role, check_order
+        self._i = 0
+        self._r: Optional[_Reader] = None
+        self.pending: Optional[_Header] = None
+        self.last: Optional[_Header] = None
+
+    def close(self):
+        if self._r is not None:
+            self._r.close()
+            self._r = None
+
+    def next_header(self) -> Optional[_Header]:
+        if self.pending is not None:
+            h, self.pending = self.pending, None
+            return h
+        while True:
+            if self._r is None:
+                if self._i >= len(self.paths):
+                    return None
+                self._r = _Reader(self.paths[self._i])
+                self._i += 1
+            h = self._r.next_header()
+            if h is None:
+                self.close()
+                continue
+            _check_kind(h, self.kind, self.role)
+            if self.check_order and self.last is not None and h.step <= self.last.step:
+                hint = ""
+                a, b = sorted((h.path, self.last.path))
+                if a != b and b == a + ".gz":
+                    hint = "; the pattern matches both a file and its .gz copy"
+                raise DumpError(
+                    f"{h.path}: line {h.line}: TIMESTEP {h.step} does not come after TIMESTEP "
+                    f"{self.last.step} ({self.last.path}); frames must be in increasing step "
+                    f"order (files are sorted by the numbers in their names){hint}")
+            self.last = h
+            return h
+
+    def read(self, h):
+        return self._r.read_data(h)
+
+    def skip(self, h):
+        self._r.skip_data(h)
+
+    def find(self, step, ppath):
+        """Data of the frame at ``step`` (skipping earlier ones)."""
+        while True:
+            h = self.next_header()
+            if h is None:
+                last = self.last
+                where = last.path if last else self.paths[-1]
+                raise DumpError(f"{where}: no {self.role} frame at TIMESTEP {step} of {ppath}"
+                                + (f" (the {self.role} frames end at TIMESTEP {last.step})"
+                                   if last else ""))
+            if h.step < step:
+                self.skip(h)
+                continue
+            if h.step > step:
+                self.pending = h
+                raise DumpError(f"{h.path}: no {self.role} frame at TIMESTEP {step} of {ppath}: "
+                                f"the next {self.role} frame is TIMESTEP {h.step}")
+            return h, self.read(h)
+
+
+def _check_kind(h: _Header, kind, role):
+    if kind is None or h.kind == kind:
+        if h.triclinic:
+            raise DumpError(f"{h.path}: line {h.line}: triclinic boxes are not supported")
+        return
+    if kind == "custom":
+        raise DumpError(f"{h.path}: line {h.line}: a dump local file (ITEM: NUMBER OF "
+                        f"{h.count_label}), expected a dump custom {role} file (ITEM: ATOMS ...)")
+    raise DumpError(f"{h.path}: line {h.line}: a dump custom file (ITEM: NUMBER OF ATOMS), "
+                    f"expected a dump local {role} file")
+
+
+# ----------------------------------------------------------------------------------------
+# raw dump access
+# ----------------------------------------------------------------------------------------
+
+def _snapshot(h: _Header, data) -> Snapshot:
+    return Snapshot(h.path, h.step, h.kind, h.label, h.box.copy(), h.boundary, h.periodic,
+                    list(h.columns), data, h.line, h.time)
+
+
+def iter_dump(files: Files, kind: Optional[str] = None) -> Iterator[Snapshot]:
+    """Frames (:class:`Snapshot`) of dump files (glob, path or list), lazily, file by file."""
+    paths = expand_paths(files, "dump files")
+
+    def gen():
+        s = _Stream(paths, kind, "dump", check_order=False)
+        try:
+            while True:
+                h = s.next_header()
+                if h is None:
+                    return
+                yield _snapshot(h, s.read(h))
+        finally:
+            s.close()
+    return gen()
+
+
+def read_dump(files: Files, kind: Optional[str] = None) -> list:
+    """All frames of dump files as a list of :class:`Snapshot` (small files only)."""
+    return list(iter_dump(files, kind))
+
+
+def iter_dump_custom(files: Files) -> Iterator[Snapshot]:
+    """Frames of ``dump custom`` files (DumpError on a dump local file)."""
+    return iter_dump(files, "custom")
+
+
+def read_dump_custom(files: Files) -> list:
+    """All frames of ``dump custom`` files as :class:`Snapshot` objects."""
+    return read_dump(files, "custom")
+
+
+def iter_dump_local(files: Files) -> Iterator[Snapshot]:
+    """Frames of ``dump local`` files (DumpError on a dump custom file)."""
+    return iter_dump(files, "local")
+
+
+def read_dump_local(files: Files) -> list:
+    """All frames of ``dump local`` files as :class:`Snapshot` objects."""
+    return read_dump(files, "local")
+
+
+def list_steps(files: Files) -> list:
+    """TIMESTEPs of all frames of dump files (glob, path or list) in file order; reads only
+    the headers (data rows are skipped unparsed)."""
+    s = _Stream(expand_paths(files, "dump files"), None, "dump", check_order=False)
+    out = []
+    try:
+        while True:
+            h = s.next_header()
+            if h is None:
+                return out
+            out.append(h.step)
+            s.skip(h)
+    finally:
+        s.close()
+
+
+# ----------------------------------------------------------------------------------------
+# wall logs
+# ----------------------------------------------------------------------------------------
+
+class WallLog(dict):
+    """``fix print`` table: column name -> numpy array; ``.path`` is the file."""
+
+    path: str = "<memory>"
+
+    def step_column(self) -> str:
+        for k in self:
+            if k.lower() == "step":
+                return k
+        raise DumpError(f"{self.path}: wall log has no 'step' column (columns: {' '.join(self)})")
+
+    def row(self, step: int):
+        """``(row dict, row step)`` of the last row with step <= ``step``; ``(None, None)``
+        if every row is later."""
+        steps = self[self.step_column()]
+        ok = np.nonzero(steps <= step)[0]
+        if ok.size == 0:
+            return None, None
+        best = steps[ok].max()
+        k = ok[steps[ok] == best][-1]
+        return {name: float(a[k]) for name, a in self.items()}, int(best)
+
+
+def read_wall_log(path: PathLike) -> WallLog:
+    """Read a ``fix print`` file with a ``# name name ...`` title line.
+
+    Returns a :class:`WallLog` (dict column name -> float array).  Further ``#`` lines
+    (a title repeated after a restart) and blank lines are skipped.  Raises DumpError on a
+    missing title, ragged rows, non-numeric or non-finite values, or no rows.
+    """
+    path = os.fspath(path)
+    r = _Reader(path)
+    try:
+        names, rows, first, lines_no = None, [], None, []
+        while True:
+            s = r._readline()
+            if not s:
+                break
+            t = s.strip()
+            if not t:
+                continue
+            if names is None:
+                if not t.startswith("#"):
+                    raise DumpError(f"{path}: line {r.lineno}: wall log must start with a "
+                                    f"'# name name ...' title line, found {t[:60]!r}")
+                names = t.lstrip("#").split()
+                if not names:
+                    raise DumpError(f"{path}: line {r.lineno}: the title line names no columns")
+                dup = [n for n in names if names.count(n) > 1]
+                if dup:
+                    raise DumpError(f"{path}: line {r.lineno}: column {dup[0]!r} appears twice "
+                                    "in the title")
+                continue
+            if t.startswith("#"):
+                continue
+            rows.append(s)
+            lines_no.append(r.lineno)
+    finally:
+        r.close()
+    if names is None:
+        raise DumpError(f"{path}: empty file")
+    if not rows:
+        raise DumpError(f"{path}: wall log has a title but no data rows")
+    # blank/comment lines were removed, so map row index -> file line for messages
+    try:
+        data = _parse_table(rows, names, path, 0)
+    except DumpError as e:
+        m = re.match(r".*?: line (\d+): (.*)", str(e), re.S)
+        k = int(m.group(1)) if m else 0
+        raise DumpError(f"{path}: line {lines_no[k]}: {m.group(2) if m else e}") from None
+    log = WallLog({n: data[:, c].copy() for c, n in enumerate(names)})
+    log.path = path
+    return log
+
+
+def _as_wall_log(wall_log):
+    if wall_log is None or isinstance(wall_log, WallLog):
+        return wall_log
+    if isinstance(wall_log, dict):
+        log = WallLog({k: np.asarray(v, dtype=float) for k, v in wall_log.items()})
+        return log
+    return read_wall_log(wall_log)
+
+
+# ----------------------------------------------------------------------------------------
+# frames
+# ----------------------------------------------------------------------------------------
+
+_POS_SETS = (("x", "y", "z"), ("xu", "yu", "zu"), ("xs", "ys", "zs"), ("xsu", "ysu", "zsu"))
+_VEC_META = {"atom_forces": ("fx", "fy", "fz"), "atom_omegas": ("omegax", "omegay", "omegaz"),
+             "atom_torques": ("tqx", "tqy", "tqz")}
+
+
+def _colindex(h: _Header) -> dict:
+    idx = {}
+    for c, name in enumerate(h.columns):
+        if name in idx:
+            raise DumpError(f"{h.path}: line {h.data_line - 1}: column {name!r} appears twice")
+        idx[name] = c
+    return idx
+
+
+def _integral(a, path, what, line0, positive=True):
+    bad = (a != np.round(a)) | ((a < 1) if positive else (a < 0))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise DumpError(f"{path}: line {line0 + k}: {what} {a[k]!r} is not a "
+                        f"{'positive' if positive else 'non-negative'} integer")
+    return a.astype(np.int64)
+
+
+def _particles(h: _Header, data: np.ndarray):
+    idx = _colindex(h)
+    p = h.path
+    meta = {}
+
+    def need(*names, why=""):
+        miss = [n for n in names if n not in idx]
+        if miss:
+            raise DumpError(f"{p}: step {h.step}: missing column {miss[0]!r}{why} "
+                            f"(columns: {' '.join(h.columns)})")
+        return [data[:, idx[n]] for n in names]
+
+    if "id" not in idx:
+        need("id")
+    ids = _integral(data[:, idx["id"]], p, "particle id", h.data_line)
+    if ids.size:
+        order = np.argsort(ids, kind="stable")
+        s = ids[order]
+        d = np.nonzero(s[1:] == s[:-1])[0]
+        if d.size:
+            a, b = sorted((order[d[0]], order[d[0] + 1]))
+            raise DumpError(f"{p}: line {h.data_line + b}: duplicate particle id {s[d[0]]} "
+                            f"(also on line {h.data_line + a})")
+    used = {"id"}
+    for names in _POS_SETS:
+        if all(n in idx for n in names):
+            break
+    else:
+        partial = next((s for s in _POS_SETS if any(n in idx for n in s)), _POS_SETS[0])
+        need(*partial, why=" (positions)")
+    X = np.column_stack(need(*names))
+    used.update(names)
+    meta["coordinates"] = names[0]
+    if names[0].startswith("xs"):
+        X = h.box[:, 0] + X * (h.box[:, 1] - h.box[:, 0])
+    vnames = ("vx", "vy", "vz")
+    if any(n in idx for n in vnames):
+        V = np.column_stack(need(*vnames))
+        meta["velocities_missing"] = False
+    else:
+        V = np.zeros_like(X)
+        meta["velocities_missing"] = True
+    used.update(vnames)
+    if "radius" in idx:
+        R = data[:, idx["radius"]]
+        used.add("radius")
+    elif "diameter" in idx:
+        R = 0.5 * data[:, idx["diameter"]]
+        used.add("diameter")
+    else:
+        R, = need("radius")
+    bad = np.nonzero(R <= 0)[0]
+    if bad.size:
+        raise DumpError(f"{p}: line {h.data_line + bad[0]}: radius {R[bad[0]]!r} is not positive")
+    if "mass" in idx:
+        M = data[:, idx["mass"]]
+        used.add("mass")
+        meta["mass_from_density"] = False
+    elif "density" in idx:
+        M = data[:, idx["density"]] * (4.0 / 3.0 * np.pi) * R ** 3
+        meta["mass_from_density"] = True
+    else:
+        need("mass", why=" (and no 'density' column to compute it from)")
+    bad = np.nonzero(M <= 0)[0]
+    if bad.size:
+        raise DumpError(f"{p}: line {h.data_line + bad[0]}: mass {M[bad[0]]!r} is not positive")
+    for key, names3 in _VEC_META.items():
+        if all(n in idx for n in names3):
+            meta[key] = np.column_stack([data[:, idx[n]] for n in names3])
+            used.update(names3)
+    if "type" in idx:
+        meta["atom_types"] = data[:, idx["type"]].astype(np.int64)
+        used.add("type")
+    extra = {n: data[:, c].copy() for n, c in idx.items() if n not in used}
+    if extra:
+        meta["atom_extra"] = extra
+    return ids, np.ascontiguousarray(X), np.ascontiguousarray(V), R.copy(), np.ascontiguousarray(M), meta
+
+
+class _IdMap:
+    def __init__(self, ids, path, step):
+        self.order = np.argsort(ids, kind="stable")
+        self.sorted = ids[self.order]
+        self.path, self.step = path, step
+
+    def contains(self, q):
+        k = np.clip(np.searchsorted(self.sorted, q), 0, max(self.sorted.size - 1, 0))
+        return (self.sorted.size > 0) & (self.sorted[k] == q) if self.sorted.size else np.zeros(q.shape, bool)
+
+    def index(self, q, cpath, line0, what):
+        q = np.asarray(q, dtype=np.int64)
+        ok = self.contains(q)
+        if not ok.all():
+            k = int(np.argmin(ok))
+            raise DumpError(f"{cpath}: line {line0 + k}: {what} {q[k]} is not in the particle "
+                            f"dump {self.path} (step {self.step})")
+        k = np.searchsorted(self.sorted, q)
+        return self.order[k]
+
+
+def _colmap(h: _Header) -> tuple:
+    """compute column (0-based) -> dump column, and whether the header is indexed 1..n."""
+    m = [re.fullmatch(r"[cf]_([\w-]+)\[(\d+)\]", c) for c in h.columns]
+    if all(m) and len({x.group(1) for x in m}) == 1:
+        cm = {int(x.group(2)) - 1: j for j, x in enumerate(m)}
+        if len(cm) != len(m):
+            raise DumpError(f"{h.path}: line {h.data_line - 1}: a compute column appears twice")
+        full = sorted(cm) == list(range(len(m)))
+        return cm, full
+    return {j: j for j in range(len(h.columns))}, True
+
+
+class _Resolver:
+    """Keeps the contact layout of one stream (explicit, or inferred once)."""
+
+    def __init__(self, kind: str, keywords):
+        self.kind = kind
+        self.layout = None
+        self.inferred = keywords is None
+        self.error = None
+        if keywords is not None:
+            try:
+                self.layout = contact_layout(kind, keywords)
+            except ValueError as e:
+                self.error = str(e)
+
+    def _fields(self, layout, h, cm):
+        out = {}
+        for name, (a, b) in layout.fields.items():
+            cols = [cm.get(c) for c in range(a, b)]
+            out[name] = cols if all(c is not None for c in cols) else None
+        return out
+
+    def _implausible(self, layout, h, data, cm, idmap):
+        f = self._fields(layout, h, cm)
+        ids = ("id_i", "id_j") if self.kind == "pair" else ("id",)
+        for name in ids + (("periodic",) if self.kind == "pair" else ("mesh", "triangle")):
+            cols = f.get(name)
+            if cols is None or not data.shape[0]:
+                continue
+            v = data[:, cols[0]]
+            if name == "periodic":
+                if not np.isin(v, (0.0, 1.0)).all():
+                    return "the periodic-flag column holds values other than 0 and 1"
+            elif (v != np.round(v)).any() or (v < (1 if name in ids else 0)).any():
+                return f"the {name} column holds values that are not integer ids"
+            elif name in ids and idmap is not None and not idmap.contains(v.astype(np.int64)).all():
+                return f"the {name} column holds values that are not particle ids"
+        return None
+
+    def resolve(self, h: _Header, data, idmap) -> tuple:
+        what = f"{self.kind}/gran/local"
+        if self.error:
+            raise DumpError(f"{h.path}: {self.error}")
+        cm, full = _colmap(h)
+        ncol = len(h.columns)
+        if self.layout is not None:
+            lay = self.layout
+            width = max(cm) + 1
+            if (full and ncol != lay.width) or width > lay.width:
+                raise DumpError(f"{h.path}: line {h.data_line - 1}: {ncol} columns, but the {what} "
+                                f"keywords {' '.join(lay.keywords)} give {lay.width} "
+                                "(wrong column count for this dump local layout)")
+            if not self.inferred:
+                why = self._implausible(lay, h, data, cm, None)
+                if why:
+                    raise DumpError(f"{h.path}: step {h.step}: the data do not fit the {what} "
+                                    f"layout {lay.describe()}: {why}")
+            return lay, self._fields(lay, h, cm)
+        if not full:
+            raise DumpError(f"{h.path}: line {h.data_line - 1}: the dump holds only some of the "
+                            f"compute's columns; pass the {self.kind}_keywords the compute was "
+                            "created with")
+        cands = [L for L in _KNOWN[self.kind] if L.width == ncol]
+        if not cands:
+            known = "; ".join(L.describe() for L in _KNOWN[self.kind])
+            raise DumpError(f"{h.path}: {ncol} columns fit no known {what} layout ({known}); "
+                            f"pass {self.kind}_keywords (wrong column count for the dump local "
+                            "layout?)")
+        if len(cands) > 1 and data.shape[0]:
+            ok = [L for L in cands if self._implausible(L, h, data, cm, idmap) is None]
+            cands = ok or cands
+        if len(cands) > 1:
+            if not data.shape[0]:       # no rows: any layout of that width reads nothing
+                return cands[0], self._fields(cands[0], h, cm)
+            raise DumpError(f"{h.path}: {ncol} columns are ambiguous among the {what} layouts "
+                            f"{' | '.join(L.describe() for L in cands)}; pass {self.kind}_keywords")
+        lay = cands[0]
+        why = self._implausible(lay, h, data, cm, None)
+        if why and data.shape[0]:
+            raise DumpError(f"{h.path}: step {h.step}: the data do not fit the inferred {what} "
+                            f"layout {lay.describe()}: {why}; pass {self.kind}_keywords")
+        if data.shape[0]:
+            self.layout = lay
+        return lay, self._fields(lay, h, cm)
+
+
+def _wrap(P, box, periodic):
+    if box is None:
+        return P
+    for a in range(3):
+        if periodic[a]:
+            lo, L = box[a, 0], box[a, 1] - box[a, 0]
+            P[:, a] = lo + np.mod(P[:, a] - lo, L)
+    return P
+
+
+def _pairs(h, data, resolver, idmap, X, R, box, periodic, ppath):
+    lay, f = resolver.resolve(h, data, idmap)
+    need = [n for n in ("id_i", "id_j", "force") if f.get(n) is None]
+    if need:
+        raise DumpError(f"{h.path}: the pair/gran/local layout {lay.describe()} lacks "
+                        f"{'id' if 'id_i' in need else 'force'} columns")
+    line0 = h.data_line
+    gi = _integral(data[:, f["id_i"][0]], h.path, "particle id", line0)
+    gj = _integral(data[:, f["id_j"][0]], h.path, "particle id", line0)
+    i = idmap.index(gi, h.path, line0, "particle id")
+    j = idmap.index(gj, h.path, line0, "particle id")
+    force = np.ascontiguousarray(data[:, f["force"]])
+    flag = (data[:, f["periodic"][0]] != 0) if f.get("periodic") else np.zeros(len(i), bool)
+    branch = X[i] - X[j]
+    meta = {"pair_keywords": lay.keywords, "pair_keywords_inferred": resolver.inferred,
+            "pair_periodic": flag}
+    pbranch = None
+    if flag.any():
+        sub = branch[flag]
+        span = box[:, 1] - box[:, 0]
+        for a in range(3):
+            if periodic[a]:
+                sub[:, a] -= span[a] * np.round(sub[:, a] / span[a])
+        branch[flag] = sub
+        pbranch = branch
+    if f.get("contactPoint"):
+        point = np.array(data[:, f["contactPoint"]])
+        meta["pair_point_source"] = "dump"
+    else:
+        point = X[i] - (R[i] / (R[i] + R[j]))[:, None] * branch
+        meta["pair_point_source"] = "radius-weighted (x_i r_j + x_j r_i)/(r_i + r_j)"
+    point = _wrap(point, box, periodic)
+    skip = {"id_i", "id_j", "periodic", "force", "contactPoint"}
+    meta["pair_extra"] = {n: np.array(data[:, c]) if len(c) > 1 else data[:, c[0]].copy()
+                          for n, c in f.items() if c is not None and n not in skip}
+    return i, j, force, point, pbranch, meta
+
+
+def _walls(h, data, resolver, idmap, box, periodic):
+    lay, f = resolver.resolve(h, data, idmap)
+    miss = [k for k, n in (("id", "id"), ("force", "force"), ("pos", "point")) if f.get(n) is None]
+    if miss:
+        raise DumpError(f"{h.path}: the wall/gran/local layout {lay.describe()} lacks the "
+                        f"{miss[0]!r} keyword" + (" (contact points)" if miss[0] == "pos" else ""))
+    line0 = h.data_line
+    gid = _integral(data[:, f["id"][0]], h.path, "particle id", line0)
+    k = idmap.index(gid, h.path, line0, "particle id")
+    mesh = _integral(data[:, f["mesh"][0]], h.path, "mesh index", line0, positive=False)
+    tri = _integral(data[:, f["triangle"][0]], h.path, "triangle index", line0, positive=False)
+    force = np.ascontiguousarray(data[:, f["force"]])
+    point = _wrap(np.array(data[:, f["point"]]), box, periodic)
+    skip = {"id", "mesh", "triangle", "force", "point"}
+    meta = {"wall_keywords": lay.keywords, "wall_keywords_inferred": resolver.inferred,
+            "wall_triangle": tri,
+            "wall_extra": {n: np.array(data[:, c]) if len(c) > 1 else data[:, c[0]].copy()
+                           for n, c in f.items() if c is not None and n not in skip
+                           and not n.startswith("unused")}}
+    return k, mesh, force, point, meta
+
+
+def _build(ph, pdata, ch, cdata, wh, wdata, dt, presolver, wresolver, log):
+    ids, X, V, R, M, meta = _particles(ph, pdata)
+    box, periodic = ph.box.copy(), ph.periodic
+    idmap = _IdMap(ids, ph.path, ph.step)
+    srcs = [ph.path] + [h.path for h in (ch, wh) if h is not None]
+    meta["files"] = {"particles": ph.path, "contacts": ch.path if ch else None,
+                     "walls": wh.path if wh else None}
+    kw = {}
+    if ch is not None:
+        i, j, F, P, B, m = _pairs(ch, cdata, presolver, idmap, X, R, box, periodic, ph.path)
+        kw.update(pair_i=i, pair_j=j, pair_force=F, pair_point=P, pair_branch=B)
+        meta.update(m)
+    if wh is not None:
+        k, mesh, F, P, m = _walls(wh, wdata, wresolver, idmap, box, periodic)
+        kw.update(wall_particle=k, wall_id=mesh, wall_force=F, wall_point=P)
+        meta.update(m)
+    if dt is not None:
+        time = ph.step * float(dt)
+        meta["time_is_step"] = False
+        meta["dt"] = float(dt)
+    elif ph.time is not None:
+        time = ph.time
+        meta["time_is_step"] = False
+    else:
+        time = float(ph.step)
+        meta["time_is_step"] = True
+    walls = None
+    if log is not None:
+        walls, wstep = log.row(ph.step)
+        meta["wall_log"] = log.path
+        meta["wall_log_step"] = wstep
+    try:
+        return Frame(positions=X, velocities=V, radii=R, masses=M, ids=ids, time=time,
+                     step=ph.step, box=box, periodic=periodic, walls=walls,
+                     source=", ".join(srcs), meta=meta, **kw)
+    except FrameError as e:
+        raise DumpError(str(e)) from None
+
+
+def _single(path, what) -> str:
+    if isinstance(path, (str, os.PathLike)):
+        return os.fspath(path)
+    raise DumpError(f"{path!r}: read_frame takes one {what} file; use iter_frames for several")
+
+
+def _find(path, step, kind, role, other=None):
+    s = _Stream([path], kind, role, check_order=False)
+    seen = []
+    try:
+        while True:
+            h = s.next_header()
+            if h is None:
+                break
+            if step is None or h.step == step:
+                return h, s.read(h)
+            seen.append(h.step)
+            s.skip(h)
+    finally:
+        s.close()
+    shown = ", ".join(map(str, seen[:5])) + (", ..." if len(seen) > 5 else "")
+    if other is None:
+        raise DumpError(f"{path}: no frame at TIMESTEP {step} (its steps: {shown})")
+    if len(seen) == 1:
+        raise DumpError(f"{path}: TIMESTEP {seen[0]} does not match TIMESTEP {step} of {other} "
+                        "(particle and contact files must be written at the same step)")
+    raise DumpError(f"{path}: no frame at TIMESTEP {step} of {other} (its steps: {shown})")
+
+
+def read_frame(particles: PathLike, contacts: Optional[PathLike] = None,
+               walls: Optional[PathLike] = None, *, dt: Optional[float] = None,
+               pair_keywords=None, wall_keywords=None, wall_log=None,
+               step: Optional[int] = None) -> Frame:
+    """One :class:`cg.Frame` from a particle dump and optional pair / wall contact dumps.
+
+    ``step`` picks a frame of a multi-frame particle file (default: its first frame); the
+    contact files must hold a frame at the same TIMESTEP.  ``wall_log`` (path or the result
+    of :func:`read_wall_log`) attaches the wall-log row of the last step <= the frame's step
+    as ``frame.walls``.  Every bad input raises :class:`DumpError`.
+    """
+    ppath = _single(particles, "particle")
+    ph, pdata = _find(ppath, step, "custom", "particle")
+    ch = cdata = wh = wdata = None
+    if contacts is not None:
+        ch, cdata = _find(_single(contacts, "contact"), ph.step, "local", "contact", ppath)
+    if walls is not None:
+        wh, wdata = _find(_single(walls, "wall-contact"), ph.step, "local", "wall-contact", ppath)
+    return _build(ph, pdata, ch, cdata, wh, wdata, dt, _Resolver("pair", pair_keywords),
+                  _Resolver("wall", wall_keywords), _as_wall_log(wall_log))
+
+
+def iter_frames(particles: Files, contacts: Optional[Files] = None, walls: Optional[Files] = None,
+                *, dt: Optional[float] = None, steps: Optional[Iterable[int]] = None,
+                every: int = 1, pair_keywords=None, wall_keywords=None,
+                wall_log=None) -> Iterator[Frame]:
+    """Lazily yield :class:`cg.Frame` objects, one at a time, from file sets.
+
+    ``particles``, ``contacts``, ``walls``: glob patterns or lists of paths; each set is
+    sorted by the numbers in the file names and read in that order (files may hold many
+    frames each, steps must increase).  Contact frames are matched to particle frames by
+    TIMESTEP (a particle frame without a contact frame raises DumpError; extra contact
+    frames are skipped).  ``steps`` restricts to those TIMESTEPs (DumpError at the end if
+    some were not found), ``every`` keeps every n-th of the remaining particle frames.
+    Unwanted frames are skipped without parsing.  Paths are expanded (and missing files
+    reported) when this function is called.
+    """
+    if int(every) < 1:
+        raise ValueError(f"every must be >= 1, not {every}")
+    every = int(every)
+    ppaths = expand_paths(particles, "particle files")
+    cpaths = expand_paths(contacts, "contact files") if contacts is not None else None
+    wpaths = expand_paths(walls, "wall-contact files") if walls is not None else None
+    log = _as_wall_log(wall_log)
+    want = None if steps is None else {int(s) for s in steps}
+    presolver, wresolver = _Resolver("pair", pair_keywords), _Resolver("wall", wall_keywords)
+
+    def gen():
+        ps = _Stream(ppaths, "custom", "particle")
+        cs = _Stream(cpaths, "local", "contact") if cpaths else None
+        ws = _Stream(wpaths, "local", "wall-contact") if wpaths else None
+        found, count = set(), 0
+        try:
+            while True:
+                h = ps.next_header()
+                if h is None:
+                    break
+                if want is not None and h.step not in want:
+                    ps.skip(h)
+                    continue
+                found.add(h.step)
+                count += 1
+                if (count - 1) % every:
+                    ps.skip(h)
+                    continue
+                pdata = ps.read(h)
+                ch, cdata = cs.find(h.step, h.path) if cs else (None, None)
+                wh, wdata = ws.find(h.step, h.path) if ws else (None, None)
+                yield _build(h, pdata, ch, cdata, wh, wdata, dt, presolver, wresolver, log)
+        finally:
+            for s in (ps, cs, ws):
+                if s is not None:
+                    s.close()
+        if want is not None and want - found:
+            miss = sorted(want - found)
+            where = os.fspath(particles) if isinstance(particles, (str, os.PathLike)) \
+                else ppaths[0]
+            raise DumpError(f"{where}: no particle frame at TIMESTEP "
+                            f"{', '.join(map(str, miss[:10]))}{', ...' if len(miss) > 10 else ''}")
+    return gen()
+
+
+# ----------------------------------------------------------------------------------------
+# info
+# ----------------------------------------------------------------------------------------
+
+def info(path: Files) -> dict:
+    """Summary of a dump file (or file set) or wall log, for ``cg info FILE``.
+
+    Dumps: ``kind`` ('custom' | 'local'), ``files``, ``frames``, ``steps``, ``first_step``,
+    ``last_step``, ``rows`` (atoms or entries per frame; also under ``atoms`` or
+    ``entries``), ``label``, ``columns``, ``box`` and ``boundary``/``periodic`` of the first
+    frame, and for dump local files ``layouts``: the known pair/wall layouts of that width.
+    Wall logs (first line '#'): ``kind`` 'wall_log', ``columns``, ``rows``, ``first_step``,
+    ``last_step``.
+    """
+    paths = expand_paths(path, "files")
+    first = paths[0]
+    try:
+        if not _is_gzip(first):
+            with open(first, "rb") as fh:
+                head = fh.read(256).lstrip()
+            if head.startswith(b"#"):
+                log = read_wall_log(first)
+                out = {"kind": "wall_log", "path": first, "columns": list(log),
+                       "rows": int(len(next(iter(log.values()))))}
+                try:
+                    st = log[log.step_column()]
+                    out.update(first_step=int(st[0]), last_step=int(st[-1]))
+                except DumpError:
+                    pass
+                return out
+    except OSError:
+        pass
+    s = _Stream(paths, None, "dump", check_order=False)
+    steps, rows, h0 = [], [], None
+    try:
+        while True:
+            h = s.next_header()
+            if h is None:
+                break
+            if h0 is None:
+                h0 = h
+            elif h.kind != h0.kind:
+                raise DumpError(f"{h.path}: line {h.line}: a dump {h.kind} frame among dump "
+                                f"{h0.kind} frames")
+            steps.append(h.step)
+            rows.append(h.n)
+            s.skip(h)
+    finally:
+        s.close()
+    out = {"kind": h0.kind, "path": ", ".join(paths) if len(paths) <= 3 else
+           f"{paths[0]} ... {paths[-1]}", "files": len(paths), "frames": len(steps),
+           "steps": steps, "first_step": steps[0], "last_step": steps[-1], "rows": rows,
+           "label": h0.label, "columns": list(h0.columns), "box": h0.box.tolist(),
+           "boundary": list(h0.boundary), "periodic": list(h0.periodic)}
+    out["atoms" if h0.kind == "custom" else "entries"] = rows
+    if h0.kind == "local":
+        n = len(h0.columns)
+        out["layouts"] = {k: [" ".join(L.keywords) for L in _KNOWN[k] if L.width == n]
+                          for k in ("pair", "wall")}
+    return out
