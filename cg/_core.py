@@ -17,6 +17,47 @@ GAUSSIAN, LUCY, HEAVISIDE = 0, 1, 2
 # 16-point Gauss–Legendre on [-1, 1] for the Lucy line integral
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
 
+# erfcx(x) = exp(x²) erfc(x) on [0, 8] as piecewise degree-8 polynomials (8 pieces per unit),
+# fitted at Chebyshev nodes to scipy's erfcx: max relative error 2.2e-15 (tests/test_core.py).
+ERFCX_PER_UNIT = 8
+
+
+def _erfcx_table(xmax=8.0, per_unit=ERFCX_PER_UNIT, deg=8):
+    from numpy.polynomial import chebyshev as C
+    from scipy.special import erfcx
+
+    nodes = np.cos(np.pi * (np.arange(deg + 1) + 0.5) / (deg + 1))
+    n = int(np.ceil(xmax * per_unit))
+    coef = np.zeros((n, deg + 1))
+    for i in range(n):
+        x = (i + 0.5 * (nodes + 1)) / per_unit
+        coef[i] = C.cheb2poly(C.chebfit(nodes, erfcx(x), deg))
+    return coef
+
+
+_ERFCX = _erfcx_table()
+
+
+@njit(cache=True, inline="always")
+def _erfcx(x, tab):
+    """exp(x²) erfc(x) for x ≥ 0 (no exp: the Gaussian factors are separable and precomputed)."""
+    u = x * ERFCX_PER_UNIT
+    i = int(u)
+    if i >= tab.shape[0]:
+        return math.erfc(x) * math.exp(x * x)
+    t = 2.0 * (u - i) - 1.0
+    c = tab[i]
+    v = c[8]
+    for d in range(7, -1, -1):
+        v = v * t + c[d]
+    return v
+
+
+def erfcx(x):
+    """Vectorised access to the compiled erfcx (for tests)."""
+    x = np.asarray(x, float)
+    return np.vectorize(lambda v: _erfcx(v, _ERFCX))(x)
+
 
 @njit(cache=True, inline="always")
 def _index_range(lo, hi, o, h, n):
@@ -203,6 +244,117 @@ def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, g
     return acc
 
 
+@njit(parallel=True, cache=True)
+def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, tab):
+    """Gaussian ψ in closed form without per-voxel erf.
+
+    With a = (lo − s0)k, b = (hi − s0)k (k = |l|/√2R) and G_s = exp(−|x − p0 − s l|²/2R²),
+    e^{−h²/2R²}[erf b − erf a] = G_lo erfcx(a) − G_hi erfcx(b) for 0 ≤ a, the mirror for b ≤ 0,
+    and 2 e^{−h²/2R²} − G_hi erfcx(b) − G_lo erfcx(−a) otherwise.  G_0 and G_1 (the endpoints)
+    are products of per-axis exponentials; a clipped end lies on the cutoff sphere, G = e^{−c²/2R²}.
+    """
+    nq = wt.shape[1]
+    nchunk = starts.shape[0]
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    acc = np.zeros((nchunk, nx, ny, nz, nq))
+    c2 = c * c
+    i2R2 = 0.5 / (R * R)
+    Gc = math.exp(-c2 * i2R2)
+    pref = norm * math.sqrt(0.5 * math.pi) * R
+    m = int((2.0 * c) / min(h[0], min(h[1], h[2]))) + 3
+    for t in prange(nchunk):
+        a_ = acc[t]
+        mx = m + int(np.max(np.abs(l[starts[t]:ends[t]]) / h.min())) + 2 if ends[t] > starts[t] else m
+        d0x = np.empty(mx); d0y = np.empty(mx); d0z = np.empty(mx)
+        q0x = np.empty(mx); q0y = np.empty(mx); q0z = np.empty(mx)
+        q1x = np.empty(mx); q1y = np.empty(mx); q1z = np.empty(mx)
+        g0x = np.empty(mx); g0y = np.empty(mx); g0z = np.empty(mx)
+        g1x = np.empty(mx); g1y = np.empty(mx); g1z = np.empty(mx)
+        for s in range(starts[t], ends[t]):
+            P0, P1, P2 = p0[s, 0], p0[s, 1], p0[s, 2]
+            l0, l1, l2 = l[s, 0], l[s, 1], l[s, 2]
+            ll = l0 * l0 + l1 * l1 + l2 * l2
+            ln = math.sqrt(ll)
+            if ln <= 1e-12 * c:
+                continue                      # handled by the caller as point contacts
+            ill = 1.0 / ll
+            kk = ln / (math.sqrt(2.0) * R)
+            scale = pref / ln
+            i0, i1 = _index_range(min(P0, P0 + l0) - c, max(P0, P0 + l0) + c, origin[0], h[0], nx)
+            j0, j1 = _index_range(min(P1, P1 + l1) - c, max(P1, P1 + l1) + c, origin[1], h[1], ny)
+            k0, k1 = _index_range(min(P2, P2 + l2) - c, max(P2, P2 + l2) + c, origin[2], h[2], nz)
+            for i in range(i0, i1 + 1):
+                d = origin[0] + (i + 0.5) * h[0] - P0
+                e = d - l0
+                d0x[i - i0] = d; q0x[i - i0] = d * d; q1x[i - i0] = e * e
+                g0x[i - i0] = math.exp(-d * d * i2R2); g1x[i - i0] = math.exp(-e * e * i2R2)
+            for j in range(j0, j1 + 1):
+                d = origin[1] + (j + 0.5) * h[1] - P1
+                e = d - l1
+                d0y[j - j0] = d; q0y[j - j0] = d * d; q1y[j - j0] = e * e
+                g0y[j - j0] = math.exp(-d * d * i2R2); g1y[j - j0] = math.exp(-e * e * i2R2)
+            for k in range(k0, k1 + 1):
+                d = origin[2] + (k + 0.5) * h[2] - P2
+                e = d - l2
+                d0z[k - k0] = d; q0z[k - k0] = d * d; q1z[k - k0] = e * e
+                g0z[k - k0] = math.exp(-d * d * i2R2); g1z[k - k0] = math.exp(-e * e * i2R2)
+            for i in range(i0, i1 + 1):
+                ii = i - i0
+                for j in range(j0, j1 + 1):
+                    jj = j - j0
+                    dlxy = d0x[ii] * l0 + d0y[jj] * l1
+                    q0xy = q0x[ii] + q0y[jj]
+                    q1xy = q1x[ii] + q1y[jj]
+                    g0xy = g0x[ii] * g0y[jj]
+                    g1xy = g1x[ii] * g1y[jj]
+                    v_ = a_[i, j]
+                    for k in range(k0, k1 + 1):
+                        kq = k - k0
+                        dd0 = q0xy + q0z[kq]
+                        dd1 = q1xy + q1z[kq]
+                        dl = dlxy + d0z[kq] * l2
+                        s0 = dl * ill
+                        h2 = dd0 - s0 * dl
+                        if h2 >= c2:
+                            continue
+                        if h2 < 0.0:
+                            h2 = 0.0
+                        if dd0 < c2 and dd1 < c2:
+                            lo, hi = 0.0, 1.0
+                            Glo = g0xy * g0z[kq]
+                            Ghi = g1xy * g1z[kq]
+                        else:
+                            w = math.sqrt((c2 - h2) * ill)
+                            lo = s0 - w
+                            hi = s0 + w
+                            if lo <= 0.0:
+                                lo = 0.0
+                                Glo = g0xy * g0z[kq]
+                            else:
+                                Glo = Gc
+                            if hi >= 1.0:
+                                hi = 1.0
+                                Ghi = g1xy * g1z[kq]
+                            else:
+                                Ghi = Gc
+                            if hi <= lo:
+                                continue
+                        a = (lo - s0) * kk
+                        b = (hi - s0) * kk
+                        if a >= 0.0:
+                            val = Glo * _erfcx(a, tab) - Ghi * _erfcx(b, tab)
+                        elif b <= 0.0:
+                            val = Ghi * _erfcx(-b, tab) - Glo * _erfcx(-a, tab)
+                        else:
+                            val = (2.0 * math.exp(-h2 * i2R2) - Ghi * _erfcx(b, tab)
+                                   - Glo * _erfcx(-a, tab))
+                        psi = scale * val
+                        v = v_[k]
+                        for q in range(nq):
+                            v[q] += wt[s, q] * psi
+    return acc
+
+
 def _order(points, origin, h):
     """Sort by voxel column so each chunk writes a compact region of its private grid."""
     if points.shape[0] == 0:
@@ -246,7 +398,23 @@ def segment_sums(p0, l, wt, grid, kernel):
     p0 = np.ascontiguousarray(p0[order])
     l = np.ascontiguousarray(l[order])
     wt = np.ascontiguousarray(wt[order])
-    starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0]))
-    acc = _segment_sums(p0, l, wt, origin, h, shape, kernel.code, kernel.width, kernel.cutoff,
-                        kernel.norm, starts, ends, _GL_X, _GL_W)
-    return acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]
+    if kernel.code == GAUSSIAN:
+        short = np.einsum("ij,ij->i", l, l) <= (1e-12 * kernel.cutoff) ** 2
+        if short.any():                  # zero-length branches act as points
+            out = point_sums(p0[short], wt[short], 0, grid, kernel)
+            keep = ~short
+            p0, l, wt = p0[keep], l[keep], wt[keep]
+            if p0.shape[0] == 0:
+                return out
+        else:
+            out = None
+        starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0]))
+        acc = _segment_sums_gauss(p0, l, wt, origin, h, shape, kernel.width, kernel.cutoff,
+                                  kernel.norm, starts, ends, _ERFCX)
+    else:
+        out = None
+        starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0]))
+        acc = _segment_sums(p0, l, wt, origin, h, shape, kernel.code, kernel.width, kernel.cutoff,
+                            kernel.norm, starts, ends, _GL_X, _GL_W)
+    res = acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]
+    return res if out is None else res + out

@@ -1,0 +1,49 @@
+"""The compiled loops against the numpy reference implementations."""
+import numpy as np
+from scipy.special import erfcx as sp_erfcx
+
+import cg
+from cg import _core
+from cg.kernel import Gaussian, Lucy
+
+
+def test_erfcx_table_accuracy():
+    x = np.linspace(0.0, 12.0, 20001)
+    rel = np.abs(_core.erfcx(x) / sp_erfcx(x) - 1)
+    assert rel[x < 8].max() < 5e-15          # the table (measured 2.0e-15)
+    assert rel.max() < 5e-14                 # erfc·exp fallback beyond it (measured 1.4e-14)
+
+
+def test_gaussian_segments_match_closed_form_with_scipy_erf():
+    """Random segments: short, long (clipped by the cutoff on both ends), zero-length, and
+    partly outside the grid; the compiled erfcx path equals the numpy erf formula."""
+    rng = np.random.default_rng(11)
+    k = Gaussian(0.3)
+    n = 40
+    p0 = rng.uniform(-0.5, 1.5, (n, 3))
+    l = rng.normal(0, 1, (n, 3)) * rng.choice([0.05, 0.3, 2.0], n)[:, None]
+    l[3] = 0.0
+    wt = rng.normal(0, 1, (n, 2))
+    g = cg.Grid([-0.4, -0.3, -0.2], 0.11, (14, 13, 12))
+    got = _core.segment_sums(p0, l, wt, g, k)
+    pts = g.points().reshape(-1, 3)
+    ref = np.zeros((len(pts), 2))
+    for s in range(n):
+        psi = k.line_integral(pts, np.broadcast_to(p0[s], pts.shape), np.broadcast_to(l[s], pts.shape))
+        ref += psi[:, None] * wt[s]
+    assert np.abs(got.reshape(-1, 2) - ref).max() < 1e-12 * k.norm
+
+
+def test_point_sums_gradient_matches_numpy():
+    rng = np.random.default_rng(2)
+    X = rng.uniform(0, 1, (30, 3))
+    w = rng.normal(0, 1, (30, 2))
+    g = cg.Grid([-0.2, -0.2, -0.2], 0.1, (14, 14, 14))
+    pts = g.points().reshape(-1, 3)
+    for k in (Gaussian(0.2), Lucy(0.2)):
+        got = _core.point_sums(X, w, 1, g, k).reshape(-1, 2 + 3)
+        d = pts[:, None, :] - X[None]
+        phi = k.value(np.linalg.norm(d, axis=-1))
+        assert np.allclose(got[:, :2], phi @ w, rtol=1e-12, atol=1e-12 * k.norm)
+        grad = np.einsum("pnb,n->pb", k.gradient(d), w[:, 0])
+        assert np.allclose(got[:, 2:], grad, rtol=1e-11, atol=1e-11 * k.norm / k.width)
