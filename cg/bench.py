@@ -47,8 +47,8 @@ def lattice_frame(n=47, a=0.99, jitter=0.002, seed=1):
     return frame, ref
 
 
-def run(repeat=3, shape=50, width=1.0):
-    frame, ref = lattice_frame()
+def run(repeat=3, shape=50, width=1.0, n=47):
+    frame, ref = lattice_frame(n=n)
     lo, hi = frame.positions.min(axis=0), frame.positions.max(axis=0)
     grid = Grid(lo, (hi - lo) / shape, (shape,) * 3)
     kernel = Gaussian(width)
@@ -78,6 +78,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", help="also write the figures to this JSON file")
+    ap.add_argument("--no-scaling", action="store_true", help="skip the size-scaling table")
     a = ap.parse_args(argv)
     res = run(a.repeat)
     print(f"synthetic lattice: {res['particles']} particles, {res['contacts']} contacts, "
@@ -88,6 +89,16 @@ def main(argv=None):
     print(f"total (best of {a.repeat}): {res['total_s']:.3f} s   "
           f"{res['items_per_s'] / 1e6:.2f} M (particles+contacts)/s")
     print(f"peak memory (max RSS): {res['peak_rss_MB']:.0f} MB")
+    if not a.no_scaling:
+        # same voxels per particle at every size: linear cost means constant items/s
+        print("scaling (grid edge = 50 n / 47 voxels):")
+        res["scaling"] = []
+        for n in (24, 33, 41, 47):
+            r = run(2, shape=round(50 * n / 47), n=n)
+            items = r["particles"] + r["contacts"]
+            res["scaling"].append({"n": n, "items": items, "total_s": r["total_s"]})
+            print(f"  n = {n:2d}: {items:7d} particles+contacts  {r['total_s']:6.3f} s  "
+                  f"{r['items_per_s'] / 1e6:5.2f} M/s")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=2)
