@@ -87,3 +87,37 @@ def test_parse_length():
     assert parse_length("0.5R", 0.04, "R")[0] == pytest.approx(0.02)
     with pytest.raises(ValueError):
         parse_length("1.5x", 0.02, "d")
+
+
+def test_paraview_opens_cli_output(tmp_path):
+    """`cg fields` on real LIGGGHTS dumps gives a series that ParaView reads, with the values of the npz."""
+    import os
+    import shutil
+    import subprocess
+
+    from test_vtk import PV_SCRIPT
+
+    pvpython = shutil.which("pvpython")
+    if pvpython is None:
+        pytest.skip("pvpython (ParaView) is not installed: apt-get install paraview python3-paraview")
+    assert run_fields(tmp_path) == 0
+    grid, f, _ = read_npz(tmp_path / "cg_00001.npz")
+    ijk = (25, 1, 25)
+    xyz = [grid.axis(a)[ijk[a]] for a in range(3)]
+    script = tmp_path / "pv.py"
+    script.write_text(PV_SCRIPT)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
+    res = subprocess.run([pvpython, "--force-offscreen-rendering", str(script), str(tmp_path / "cg.pvd"),
+                          json.dumps([xyz])], capture_output=True, text=True, timeout=120, env=env)
+    line = [ln for ln in res.stdout.splitlines() if ln.startswith("CGJSON ")]
+    assert res.returncode == 0 and line, res.stdout[-2000:] + res.stderr[-2000:]
+    out = json.loads(line[-1][len("CGJSON "):])
+    assert out["times"] == pytest.approx([0.6, 0.604])
+    fr = out["frames"][1]
+    for name, ncomp in (("density", 1), ("velocity", 3), ("displacement", 3), ("stress", 9),
+                        ("pressure", 1), ("strain", 9), ("strain_rate", 9), ("power_density", 1),
+                        ("boundary_force", 3), ("volume_fraction", 1)):
+        assert fr["arrays"][name] == ncomp
+    pr = fr["probes"][0]
+    assert pr["pressure"][0] == pytest.approx(f["pressure"][ijk], rel=1e-12)
+    assert pr["stress"] == pytest.approx(f["stress"][ijk].reshape(9).tolist(), rel=1e-12)
