@@ -14,13 +14,14 @@ RUNS       ?= runs
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
-.PHONY: help deb venv test bench iso-test iso-cubic-test gravity-test gravity-cubic-test \
+.PHONY: help deb venv test bench bench-scale iso-test iso-cubic-test gravity-test gravity-cubic-test \
         triax-test shear-test all-tests clean
 
 help:
 	@echo "make iso-test      isotropic compression test (i), end to end (SIZE=full|small)"
 	@echo "make test          unit + smoke tests (pytest)"
 	@echo "make bench         field-loop benchmark (103 823 particles, 304 842 contacts, 50^3 grid)"
+	@echo "make bench-scale   frames/s on 1 and 2 Dask workers; 1x, 8x, 27x frame sizes"
 
 # Debian packages (LIGGGHTS engine, ParaView for the pvpython check); skipped when present
 deb:
@@ -44,6 +45,9 @@ test: deb venv
 
 bench: venv
 	$(PY) -m cg.bench
+
+bench-scale: venv
+	$(PY) -m cg.bench_scale
 
 # --- thesis test suite (pipelines/) ------------------------------------------------------
 iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test: deb venv

@@ -6,3 +6,8 @@ strain ε = sym ∇u is positive in extension.
 """
 from .frame import Frame, FrameError
 from .grid import Grid
+from .kernel import Gaussian, Heaviside, Lucy
+from .fields import coarse_grain
+from . import io
+
+__all__ = ["Frame", "FrameError", "Grid", "Gaussian", "Lucy", "Heaviside", "coarse_grain", "io"]

@@ -363,8 +363,16 @@ def _order(points, origin, h):
     return np.lexsort((idx[:, 2], idx[:, 1], idx[:, 0]))
 
 
-def _nchunk(n):
-    return max(1, min(numba.get_num_threads(), n))
+# The work is cut into a fixed number of chunks, each with a private grid, summed in a fixed
+# order: results do not depend on the thread count (a Dask worker with 1 thread gives the same
+# bits as a 2-thread serial run).  Fewer chunks when the private grids would be large.
+NCHUNK = 4
+CHUNK_BUDGET_BYTES = 1 << 30
+
+
+def _nchunk(n, grid_bytes):
+    k = min(NCHUNK, max(1, CHUNK_BUDGET_BYTES // max(grid_bytes, 1)))
+    return int(max(1, min(k, n)))
 
 
 def point_sums(pos, w, ngrad, grid, kernel):
@@ -380,7 +388,7 @@ def point_sums(pos, w, ngrad, grid, kernel):
     order = _order(pos, origin, h)
     pos = np.ascontiguousarray(pos[order])
     w = np.ascontiguousarray(w[order])
-    starts, ends = _chunks(pos.shape[0], _nchunk(pos.shape[0]))
+    starts, ends = _chunks(pos.shape[0], _nchunk(pos.shape[0], 8 * grid.n_voxels * (nq + 3 * ngrad)))
     acc = _point_sums(pos, w, int(ngrad), origin, h, shape, kernel.code, kernel.width,
                       kernel.cutoff, kernel.norm, kernel.gradient_scale, starts, ends)
     return acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]
@@ -408,12 +416,12 @@ def segment_sums(p0, l, wt, grid, kernel):
                 return out
         else:
             out = None
-        starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0]))
+        starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0], 8 * grid.n_voxels * nq))
         acc = _segment_sums_gauss(p0, l, wt, origin, h, shape, kernel.width, kernel.cutoff,
                                   kernel.norm, starts, ends, _ERFCX)
     else:
         out = None
-        starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0]))
+        starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0], 8 * grid.n_voxels * nq))
         acc = _segment_sums(p0, l, wt, origin, h, shape, kernel.code, kernel.width, kernel.cutoff,
                             kernel.norm, starts, ends, _GL_X, _GL_W)
     res = acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]

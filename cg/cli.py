@@ -52,8 +52,8 @@ def cmd_fields(a) -> int:
     from . import io
     from .fields import coarse_grain, resolve_fields
     from .kernel import make_kernel
-    from .vtk import SeriesWriter, atomic_path
-    from tqdm import tqdm
+    from .series import SeriesSpec, run_series
+    from .vtk import atomic_path
 
     out = Path(a.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -94,19 +94,16 @@ def cmd_fields(a) -> int:
              "%s grid %s, voxel %.4g m, %d fields -> %s", len(sel), kernel.name, kernel.width,
              width_txt, d, kernel.cutoff, a.grid, "x".join(map(str, grid.shape)), spacing,
              len(fields), out)
-    writer = SeriesWriter(out, a.basename)
-    todo = [(k, s) for k, s in enumerate(sel) if not (a.resume and writer.done(k))]
-    if len(todo) < len(sel):
-        log.info("resume: %d of %d frames already written", len(sel) - len(todo), len(sel))
-    index = {s: k for k, s in todo}
+    spec = SeriesSpec(particles=a.particles, contacts=a.contacts, walls=a.walls, wall_log=a.wall_log,
+                      dt=a.dt, pair_keywords=rkw["pair_keywords"], wall_keywords=rkw["wall_keywords"],
+                      reference_step=ref_step, kernel=kernel.as_dict(), grid=grid.as_dict(),
+                      fields=fields, out=str(out), basename=a.basename,
+                      block=[int(v) for v in a.block.split(",")] if a.block else None)
     t0 = time.perf_counter()
-    with writer:
-        frames = io.iter_frames(a.particles, a.contacts, a.walls, steps=list(index), **rkw) if todo else []
-        for frame in tqdm(frames, total=len(todo), unit="frame", disable=a.quiet):
-            k = index[frame.step]
-            f = coarse_grain(frame, grid, kernel, reference=reference, fields=fields)
-            writer.write(k, frame.time, grid, f, f.meta)
-    log.info("wrote %d frames in %.1f s: %s", len(todo), time.perf_counter() - t0, writer.pvd_path)
+    res = run_series(spec, sel, workers=a.workers, scheduler=a.scheduler, resume=a.resume,
+                     average=a.average, progress=not a.quiet, dashboard=a.dashboard)
+    log.info("wrote %d frames (%d skipped) in %.1f s: %s", len(res["written"]), res["skipped"],
+             time.perf_counter() - t0, res["pvd"])
     return 0
 
 
@@ -146,6 +143,14 @@ def make_parser():
     f.add_argument("--pair-keywords", help="keywords of compute pair/gran/local, e.g. 'pos id force contactPoint'")
     f.add_argument("--wall-keywords", help="keywords of compute wall/gran/local, e.g. 'pos id force'")
     f.add_argument("--resume", action="store_true", help="skip frames already written")
+    f.add_argument("--workers", type=int, default=1,
+                   help="frames in parallel on a loopback Dask LocalCluster of N processes")
+    f.add_argument("--scheduler", help="address of an existing Dask scheduler (instead of --workers)")
+    f.add_argument("--dashboard", action="store_true", help="Dask dashboard on 127.0.0.1 (free port)")
+    f.add_argument("--block", help="split each frame's grid into blocks of at most I,J,K voxels "
+                   "(bounded memory for very large frames)")
+    f.add_argument("--average", action="store_true",
+                   help="also write the time average over the frames (basename_mean.vti/.npz)")
     f.add_argument("--basename", default="cg")
     f.add_argument("-q", "--quiet", action="store_true")
     f.add_argument("-o", "--output", required=True, help="output folder")

@@ -18,7 +18,7 @@ With φ_a = φ(x − X_a) and ψ_c the kernel integrated along contact c's segme
 * velocity gradient ∇v likewise from p and ρ; strain rate ε̇ = sym ∇v; power density
   S = σ : ε̇.
 
-Where ρ ≤ 1e-12 · max ρ (outside every particle's cutoff) the ratio fields
+Where ρ ≤ 1e-12 · max(m) φ(0) (outside every particle's cutoff) the ratio fields
 (velocity, displacement, gradients, kinetic stress, power) are NaN.
 """
 from __future__ import annotations
@@ -98,7 +98,8 @@ def _ratio_grad(grad_q, q, rho, grad_rho):
 
 
 def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
-                 reference: Frame | None = None, fields=None, timings: dict | None = None) -> FieldSet:
+                 reference: Frame | None = None, fields=None, timings: dict | None = None,
+                 _mass_max: float | None = None) -> FieldSet:
     """Coarse-grained fields of ``frame`` at the voxel centres of ``grid``.
 
     ``kernel``: a :class:`~cg.kernel.Kernel`, a Gaussian width (float) or None
@@ -168,7 +169,11 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     rho = val("m")[..., 0].copy() if "m" in slots else None
     with np.errstate(invalid="ignore", divide="ignore"):
         if rho is not None:
-            empty = rho <= RHO_FLOOR * max(float(rho.max()), np.finfo(float).tiny)
+            # a frame-level floor (not the grid's max), so that any block of a grid gives the
+            # same answer as the whole grid
+            mmax = float(frame.masses.max(initial=0.0)) if _mass_max is None else _mass_max
+            floor = RHO_FLOOR * mmax * float(kernel.value(0.0))
+            empty = rho <= floor
             rho_safe = np.where(empty, np.nan, rho)
         if "density" in want_set:
             out["density"] = rho
@@ -262,6 +267,6 @@ def _meta(frame, grid, kernel, reference, fields):
         units="SI",
         stress_sign="tension positive: sigma = -sum f (x) l psi, P = -tr(sigma)/3",
         kinetic_stress="-sum m v' (x) v' phi, v' = V - v(x)",
-        empty_voxels="NaN in ratio fields where density <= 1e-12 max density",
+        empty_voxels="NaN in ratio fields where density <= 1e-12 max(m) phi(0)",
     )
     return meta

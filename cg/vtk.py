@@ -248,7 +248,8 @@ def _image_data(grid, fields, meta):
 
 
 def write_vti(path, grid: Grid, fields: dict, meta: dict | None = None, compress=True):
-    """Write one VTK ImageData file (binary appended data, zlib-compressed).
+    """Write one VTK ImageData file (binary appended data, LZ4-compressed: zlib costs ~10×
+    more time for little gain on float64 fields).
 
     Point data at the voxel centres; see the module docstring for the layout.
     The file is written atomically.  Returns the path.
@@ -265,7 +266,7 @@ def write_vti(path, grid: Grid, fields: dict, meta: dict | None = None, compress
         w.EncodeAppendedDataOff()
         w.SetHeaderTypeToUInt64()
         if compress:
-            w.SetCompressorTypeToZLib()
+            w.SetCompressorTypeToLZ4()
         else:
             w.SetCompressorTypeToNone()
         if w.Write() != 1:
@@ -305,8 +306,9 @@ def read_vti(path):
 # ----------------------------------------------------------------------------
 # .npz
 # ----------------------------------------------------------------------------
-def write_npz(path, grid: Grid, fields: dict, meta: dict | None = None, compress=True):
-    """Write the fields (original shapes) + grid + ``meta_json`` to ``.npz`` atomically."""
+def write_npz(path, grid: Grid, fields: dict, meta: dict | None = None, compress=False):
+    """Write the fields (original shapes) + grid + ``meta_json`` to ``.npz`` atomically
+    (uncompressed by default: zlib on float64 fields is slow and saves little)."""
     fields = _check_fields(grid, fields)
     clash = set(fields) & set(_NPZ_RESERVED)
     if clash:

@@ -47,3 +47,23 @@ def test_point_sums_gradient_matches_numpy():
         assert np.allclose(got[:, :2], phi @ w, rtol=1e-12, atol=1e-12 * k.norm)
         grad = np.einsum("pnb,n->pb", k.gradient(d), w[:, 0])
         assert np.allclose(got[:, 2:], grad, rtol=1e-11, atol=1e-11 * k.norm / k.width)
+
+
+def test_results_do_not_depend_on_thread_count():
+    import numba
+
+    from cg.bench import lattice_frame
+    from cg.fields import coarse_grain
+
+    fr, ref = lattice_frame(n=8)
+    g = cg.Grid(fr.positions.min(0), 0.7, (10, 10, 10))
+    n0 = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        a = coarse_grain(fr, g, Gaussian(1.0), reference=ref)
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        b = coarse_grain(fr, g, Gaussian(1.0), reference=ref)
+    finally:
+        numba.set_num_threads(n0)
+    for name in a:
+        assert np.array_equal(a[name], b[name], equal_nan=True), name

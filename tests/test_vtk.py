@@ -339,7 +339,7 @@ def test_atomic_npz_on_crash(tmp_path, monkeypatch):
         fh.write(b"PK\x03\x04 half a zip")
         raise OSError("disk full")
 
-    monkeypatch.setattr(np, "savez_compressed", broken_savez)
+    monkeypatch.setattr(np, "savez", broken_savez)
     with pytest.raises(OSError, match="disk full"):
         write_npz(tmp_path / "f.npz", g, make_fields(g), META)
     assert os.listdir(tmp_path) == []
@@ -386,7 +386,7 @@ def test_series_crash_mid_frame(tmp_path, monkeypatch):
         fh.write(b"junk")
         raise OSError("killed")
 
-    monkeypatch.setattr(np, "savez_compressed", broken)
+    monkeypatch.setattr(np, "savez", broken)
     with pytest.raises(OSError):
         w.write(1, 0.1, g, make_fields(g), {})
     monkeypatch.undo()
