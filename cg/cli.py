@@ -136,7 +136,7 @@ def make_parser():
     f.add_argument("--n", type=int, default=50, help="slab voxels along each in-plane axis (50)")
     f.add_argument("--plane", default="xz", choices=["xz", "xy", "yz"])
     f.add_argument("--center", help="slab centre x,y,z (default: centre of the particles)")
-    f.add_argument("--fields", help="comma-separated fields or groups (mass, displacement, stress, rate)")
+    f.add_argument("--fields", help="comma-separated fields or groups (mass, deformation, stresses, rates)")
     f.add_argument("--dt", type=float, help="timestep, to turn steps into times")
     f.add_argument("--every", type=int, default=1, help="use every n-th frame")
     f.add_argument("--steps", help="comma-separated steps to process")

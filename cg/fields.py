@@ -40,9 +40,9 @@ ALL_FIELDS = (
 )
 GROUPS = {
     "mass": ("density", "momentum", "velocity", "volume_fraction"),
-    "displacement": ("displacement", "deformation_gradient", "strain"),
-    "stress": ("contact_stress", "kinetic_stress", "stress", "pressure", "boundary_force"),
-    "rate": ("velocity_gradient", "strain_rate", "power_density"),
+    "deformation": ("displacement", "deformation_gradient", "strain"),
+    "stresses": ("contact_stress", "kinetic_stress", "stress", "pressure", "boundary_force"),
+    "rates": ("velocity_gradient", "strain_rate", "power_density"),
 }
 _NEEDS_REFERENCE = {"displacement", "deformation_gradient", "strain"}
 _NEEDS_GRADIENT = {"deformation_gradient", "strain", "velocity_gradient", "strain_rate", "power_density"}
@@ -74,7 +74,7 @@ def resolve_fields(fields, have_reference: bool, kernel: Kernel):
         fields = [s.strip() for s in fields.split(",") if s.strip()]
     out = []
     for f in fields:
-        for g in GROUPS.get(f, (f,)):
+        for g in ((f,) if f in ALL_FIELDS else GROUPS.get(f, (f,))):
             if g not in ALL_FIELDS:
                 raise ValueError(f"unknown field {g!r}; known: {', '.join(ALL_FIELDS)} "
                                  f"or groups {', '.join(GROUPS)}")
@@ -105,7 +105,7 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     ``kernel``: a :class:`~cg.kernel.Kernel`, a Gaussian width (float) or None
     (Gaussian, R = 1.5 d).  ``reference``: the frame displacements are measured
     from (needed for displacement and strain).  ``fields``: names or groups
-    (``mass``, ``displacement``, ``stress``, ``rate``); None means every field the
+    (``mass``, ``deformation``, ``stresses``, ``rates``); None means every field the
     inputs allow.  ``timings``, if a dict, receives wall seconds per loop.
 
     Returns a :class:`FieldSet` (a dict of arrays; scalars (nx, ny, nz),

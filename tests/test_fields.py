@@ -6,6 +6,7 @@ import pytest
 from scipy.integrate import quad, dblquad
 
 import cg
+import cg.fields
 from cg.fields import coarse_grain
 from cg.kernel import Gaussian, Heaviside, Lucy
 
@@ -325,3 +326,16 @@ def test_frame_validation():
     fr = cg.Frame(positions=np.zeros((1, 3)), velocities=np.zeros((1, 3)), radii=[1], masses=[1], ids=[8])
     with pytest.raises(cg.FrameError, match="id 8"):
         fr.displacements(ref)
+
+
+@pytest.mark.parametrize("name", cg.fields.ALL_FIELDS)
+def test_each_field_alone_equals_full_computation(name):
+    fr0 = random_frame(n=30, seed=4)
+    fr = cg.Frame(positions=fr0.positions + 0.01, velocities=fr0.velocities, radii=fr0.radii,
+                  masses=fr0.masses, pair_i=fr0.pair_i, pair_j=fr0.pair_j, pair_force=fr0.pair_force,
+                  wall_particle=[0, 1], wall_point=fr0.positions[:2] - 0.3, wall_force=np.ones((2, 3)))
+    g = cg.Grid([0, 0, 0], 0.4, (10, 9, 8))
+    full = coarse_grain(fr, g, Gaussian(0.5), reference=fr0)
+    one = coarse_grain(fr, g, Gaussian(0.5), reference=fr0, fields=[name])
+    assert list(one) == [name]
+    assert np.array_equal(one[name], full[name], equal_nan=True)
