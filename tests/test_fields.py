@@ -57,7 +57,7 @@ def test_line_kernel_integrates_to_one():
         return float(k.line_integral(np.array([rho, 0, z]), p, l)[0]) * 2 * math.pi * rho
 
     c = k.cutoff
-    total = dblquad(psi, -c, L + c, 0, c, epsabs=1e-13, epsrel=1e-12)[0]
+    total = dblquad(psi, -c, L + c, 0, c, epsabs=1e-11, epsrel=1e-11)[0]
     assert abs(total - 1.0) < 1e-9
 
 
