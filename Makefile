@@ -5,7 +5,7 @@ VENV       ?= .venv
 PY         := $(VENV)/bin/python
 STAMP      := $(VENV)/.installed
 SUDO       := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
-DEB_PKGS   ?= liggghts paraview python3-paraview openmpi-bin
+DEB_PKGS   ?= liggghts yade paraview python3-paraview openmpi-bin
 SIZE       ?= full
 ENGINE     ?= liggghts
 NP         ?= 2

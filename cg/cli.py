@@ -52,12 +52,14 @@ def cmd_fields(a) -> int:
     from . import io
     from .fields import coarse_grain, resolve_fields
     from .kernel import make_kernel
-    from .series import SeriesSpec, run_series
+    from .series import SeriesSpec, iter_spec_frames, list_spec_steps, run_series
     from .vtk import atomic_path
 
     out = Path(a.output)
     out.mkdir(parents=True, exist_ok=True)
-    steps = io.list_steps(a.particles)
+    engine = a.engine or ("yade" if a.particles.endswith(".npz") else "liggghts")
+    probe = SeriesSpec(particles=a.particles, engine=engine, dt=a.dt)
+    steps = list_spec_steps(probe)
     if not steps:
         raise io.DumpError(f"{a.particles}: no particle frames")
     sel = steps[:: a.every]
@@ -70,8 +72,7 @@ def cmd_fields(a) -> int:
     # reference (X(0)) and geometry from the reference frame
     ref_step = steps[0] if a.reference_step in (None, "first") else (
         None if a.reference_step == "none" else int(a.reference_step))
-    first = next(io.iter_frames(a.particles, steps=[ref_step if ref_step is not None else sel[0]],
-                                **rkw))
+    first = next(iter_spec_frames(probe, [ref_step if ref_step is not None else sel[0]], contacts=False))
     reference = first if ref_step is not None else None
     d = first.mean_diameter()
     width, width_txt = parse_length(a.width, d, "d")
@@ -82,7 +83,7 @@ def cmd_fields(a) -> int:
                       plane=a.plane, pad=pad)
     fields = resolve_fields(a.fields, reference is not None, kernel)
     run = {
-        "command": " ".join(sys.argv), "particles": a.particles, "contacts": a.contacts,
+        "command": " ".join(sys.argv), "engine": engine, "particles": a.particles, "contacts": a.contacts,
         "walls": a.walls, "wall_log": a.wall_log, "reference_step": ref_step,
         "mean_diameter": d, "width": kernel.width, "width_spec": width_txt, "voxel_spec": voxel_txt,
         "grid_kind": a.grid, "frames": len(sel), "steps": sel, **kernel.as_dict(),
@@ -97,7 +98,7 @@ def cmd_fields(a) -> int:
     spec = SeriesSpec(particles=a.particles, contacts=a.contacts, walls=a.walls, wall_log=a.wall_log,
                       dt=a.dt, pair_keywords=rkw["pair_keywords"], wall_keywords=rkw["wall_keywords"],
                       reference_step=ref_step, kernel=kernel.as_dict(), grid=grid.as_dict(),
-                      fields=fields, out=str(out), basename=a.basename,
+                      fields=fields, out=str(out), basename=a.basename, engine=engine,
                       block=[int(v) for v in a.block.split(",")] if a.block else None)
     t0 = time.perf_counter()
     res = run_series(spec, sel, workers=a.workers, scheduler=a.scheduler, resume=a.resume,
@@ -119,7 +120,10 @@ def make_parser():
     ap = argparse.ArgumentParser(prog="cg", description="Coarse-grained continuum fields from DEM dumps")
     sub = ap.add_subparsers(dest="cmd", required=True)
     f = sub.add_parser("fields", help="coarse-grain a dump series into VTK (.vti + .pvd) and .npz")
-    f.add_argument("--particles", required=True, help="dump custom files (glob), e.g. 'post/part.*.dump'")
+    f.add_argument("--particles", required=True, help="LIGGGHTS dump custom files (glob), e.g. "
+                   "'post/part.*.dump', or YADE frame archives 'post/frame_*.npz'")
+    f.add_argument("--engine", choices=["liggghts", "yade"],
+                   help="file format (default: yade for .npz, else liggghts)")
     f.add_argument("--contacts", help="dump local of compute pair/gran/local (glob)")
     f.add_argument("--walls", help="dump local of compute wall/gran/local (glob)")
     f.add_argument("--wall-log", help="fix print wall log (attached to frame metadata)")

@@ -33,12 +33,32 @@ class SeriesSpec:
     fields: Optional[list] = None
     out: str = "out"
     basename: str = "cg"
+    engine: str = "liggghts"                          # liggghts dumps or yade frame archives
     block: Optional[list] = None                      # block decomposition inside each frame
     threads: Optional[int] = None                     # numba threads per task
 
     def read_kwargs(self):
         return dict(dt=self.dt, pair_keywords=self.pair_keywords, wall_keywords=self.wall_keywords,
                     wall_log=self.wall_log)
+
+
+def iter_spec_frames(spec: SeriesSpec, steps=None, contacts: bool = True):
+    """Frames of the series (lazily), from the engine's own files."""
+    from . import io
+
+    if spec.engine == "yade":
+        return io.yade.iter_frames(spec.particles, dt=spec.dt, steps=steps, wall_log=spec.wall_log)
+    if spec.engine != "liggghts":
+        raise ValueError(f"unknown engine {spec.engine!r} (liggghts or yade)")
+    if not contacts:
+        return io.iter_frames(spec.particles, steps=steps, dt=spec.dt)
+    return io.iter_frames(spec.particles, spec.contacts, spec.walls, steps=steps, **spec.read_kwargs())
+
+
+def list_spec_steps(spec: SeriesSpec):
+    from . import io
+
+    return io.yade.list_steps(spec.particles) if spec.engine == "yade" else io.list_steps(spec.particles)
 
 
 def kernel_from_dict(d):
@@ -58,17 +78,13 @@ def _reference(spec: SeriesSpec):
     key = (os.path.abspath(spec.particles) if os.path.exists(spec.particles) else spec.particles,
            spec.reference_step, spec.dt)
     if key not in _REFERENCE_CACHE:
-        from . import io
-
         _REFERENCE_CACHE.clear()
-        _REFERENCE_CACHE[key] = next(io.iter_frames(spec.particles, steps=[spec.reference_step],
-                                                    dt=spec.dt))
+        _REFERENCE_CACHE[key] = next(iter_spec_frames(spec, [spec.reference_step], contacts=False))
     return _REFERENCE_CACHE[key]
 
 
 def compute_frame(spec: SeriesSpec, step: int, frame=None):
     """Fields of one frame (read here unless given)."""
-    from . import io
     from .blocks import coarse_grain_blocks
     from .fields import coarse_grain
     from .grid import Grid
@@ -78,8 +94,7 @@ def compute_frame(spec: SeriesSpec, step: int, frame=None):
 
         numba.set_num_threads(max(1, min(int(spec.threads), numba.config.NUMBA_NUM_THREADS)))
     if frame is None:
-        frame = next(io.iter_frames(spec.particles, spec.contacts, spec.walls, steps=[step],
-                                    **spec.read_kwargs()))
+        frame = next(iter_spec_frames(spec, [step]))
     g = spec.grid
     grid = Grid(g["origin"], g["spacing"], g["shape"])
     kernel = kernel_from_dict(spec.kernel)

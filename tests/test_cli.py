@@ -121,3 +121,22 @@ def test_paraview_opens_cli_output(tmp_path):
     pr = fr["probes"][0]
     assert pr["pressure"][0] == pytest.approx(f["pressure"][ijk], rel=1e-12)
     assert pr["stress"] == pytest.approx(f["stress"][ijk].reshape(9).tolist(), rel=1e-12)
+
+
+def test_yade_frames_through_the_same_cli(tmp_path):
+    """The YADE export of the same packing gives the same fields as the LIGGGHTS dumps."""
+    ydir = Path(__file__).parent / "data" / "yade" / "iso_liggghts_small" / "post"
+    if not ydir.exists():
+        pytest.skip("tests/data/yade not present")
+    assert main(["fields", "--particles", str(ydir / "frame_*.npz"), "--dt", "5e-5", "-q",
+                 "--fields", "density,pressure", "-o", str(tmp_path / "y")]) == 0
+    ldir = ydir.parent.parent / "liggghts_iso_random_small" / "post"     # same packing, LIGGGHTS
+    assert main(["fields", "--particles", str(ldir / "part.12000.dump.gz"), "--contacts",
+                 str(ldir / "contacts.12000.dump.gz"), "--walls", str(ldir / "wallcontacts.12000.dump.gz"),
+                 "--dt", "5e-5", "-q", "--fields", "density,pressure", "-o", str(tmp_path / "l")]) == 0
+    _, fy, my = read_npz(tmp_path / "y" / "cg_00000.npz")
+    _, fl, _ = read_npz(tmp_path / "l" / "cg_00000.npz")
+    assert json.loads((tmp_path / "y" / "run.json").read_text())["engine"] == "yade"
+    c = (25, 1, 25)
+    assert fy["density"][c] == pytest.approx(fl["density"][c], rel=1e-3)
+    assert fy["pressure"][c] == pytest.approx(fl["pressure"][c], rel=1e-2)

@@ -13,3 +13,7 @@ __all__ = [
     "iter_dump", "iter_dump_custom", "iter_dump_local", "iter_frames", "list_steps",
     "read_dump", "read_dump_custom", "read_dump_local", "read_frame", "read_wall_log",
 ]
+from . import yade
+from .yade import iter_frames as iter_yade_frames, read_frame as read_yade_frame
+
+__all__ += ["yade", "iter_yade_frames", "read_yade_frame"]
