@@ -45,6 +45,20 @@ from scipy.special import erf
 GAUSSIAN, LUCY, HEAVISIDE = 0, 1, 2
 
 
+def _clip(x, p, l, c):
+    """Geometry of segments p → p + l seen from x: the foot parameter s0, squared distance h²
+    from the line, and the part [lo, hi] of [0, 1] inside the ball of radius c around x."""
+    x, p, l = (np.atleast_2d(np.asarray(a, float)) for a in (x, p, l))
+    d = x - p
+    ll = np.einsum("ij,ij->i", l, l)
+    ln = np.sqrt(ll)
+    safe = ln > 1e-12 * c
+    s0 = np.where(safe, np.einsum("ij,ij->i", d, l) / np.where(safe, ll, 1.0), 0.0)
+    h2 = np.maximum(np.einsum("ij,ij->i", d, d) - s0 * s0 * ll, 0.0)
+    w = np.sqrt(np.maximum(c * c - h2, 0.0)) / np.where(safe, ln, 1.0)
+    return d, ln, safe, s0, h2, np.maximum(0.0, s0 - w), np.minimum(1.0, s0 + w)
+
+
 class Kernel:
     """Base class: subclasses set ``code``, ``name``, ``width``, ``cutoff``, ``norm``."""
 
@@ -131,22 +145,13 @@ class Gaussian(Kernel):
         return -self.gradient_scale * phi[..., None] * d / self.width ** 2
 
     def line_integral(self, x, p, l):
-        x, p, l = (np.atleast_2d(np.asarray(a, float)) for a in (x, p, l))
         R, c = self.width, self.cutoff
-        d = x - p
-        ll = np.einsum("ij,ij->i", l, l)
-        ln = np.sqrt(ll)
-        safe = ln > 1e-12 * c
-        s0 = np.where(safe, np.einsum("ij,ij->i", d, l) / np.where(safe, ll, 1.0), 0.0)
-        h2 = np.maximum(np.einsum("ij,ij->i", d, d) - s0 * s0 * ll, 0.0)
-        w = np.sqrt(np.maximum(c * c - h2, 0.0)) / np.where(safe, ln, 1.0)
-        lo, hi = np.maximum(0.0, s0 - w), np.minimum(1.0, s0 + w)
+        d, ln, safe, s0, h2, lo, hi = _clip(x, p, l, c)
         k = ln / (math.sqrt(2) * R)
         seg = (self.norm * math.sqrt(math.pi / 2) * R / np.where(safe, ln, 1.0)
                * np.exp(-h2 / (2 * R * R)) * (erf((hi - s0) * k) - erf((lo - s0) * k)))
         seg = np.where((h2 < c * c) & (hi > lo), seg, 0.0)
-        point = self.value(np.linalg.norm(d, axis=1))
-        return np.where(safe, seg, point)
+        return np.where(safe, seg, self.value(np.linalg.norm(d, axis=1)))
 
 
 class Lucy(Kernel):
@@ -190,16 +195,8 @@ class Heaviside(Kernel):
         return np.where(np.asarray(r, float) < self.cutoff, self.norm, 0.0)
 
     def line_integral(self, x, p, l):
-        x, p, l = (np.atleast_2d(np.asarray(a, float)) for a in (x, p, l))
-        c = self.cutoff
-        d = x - p
-        ll = np.einsum("ij,ij->i", l, l)
-        ln = np.sqrt(ll)
-        safe = ln > 1e-12 * c
-        s0 = np.where(safe, np.einsum("ij,ij->i", d, l) / np.where(safe, ll, 1.0), 0.0)
-        h2 = np.maximum(np.einsum("ij,ij->i", d, d) - s0 * s0 * ll, 0.0)
-        w = np.sqrt(np.maximum(c * c - h2, 0.0)) / np.where(safe, ln, 1.0)
-        frac = np.clip(np.minimum(1.0, s0 + w) - np.maximum(0.0, s0 - w), 0.0, None)
+        d, ln, safe, s0, h2, lo, hi = _clip(x, p, l, self.cutoff)
+        frac = np.clip(hi - lo, 0.0, None)
         return np.where(safe, self.norm * frac, self.value(np.linalg.norm(d, axis=1)))
 
 
