@@ -1,0 +1,447 @@
+"""From the written CG series + the engine logs to time series, profiles and metrics.
+
+``load_series`` reads every frame's ``.vti`` back (so a resumed run analyses the whole series)
+and keeps, per frame, the central-region averages (thesis: the "black square" of Fig. 24, here
+the middle ``REGION_FRAC`` of the box in x and z, in the middle y-layer of the {N, 3, N} slab)
+plus the full xz-plane slices of a few selected frames for the maps and profiles.
+``analyse`` then computes the references (:mod:`pipelines.references`) at the frame times and
+the error statistics (:mod:`pipelines.metrics`) for one test.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cg.vtk import read_vti
+
+from . import metrics as M
+from . import references as ref
+from .config import MARGIN_R, PROFILE_THRESHOLD, REGION_FRAC
+
+log = logging.getLogger("pipelines")
+
+SLICE_FIELDS = ("density", "displacement", "velocity", "stress", "pressure", "strain",
+                "strain_rate", "power_density")
+
+
+@dataclass
+class Context:
+    """What the analysis needs besides the CG series."""
+    spec: object
+    size: str
+    wall_log: dict
+    total_mass: float
+    mean_diameter: float
+    mean_radius: float          # mass-weighted mean radius r̄ = d/2
+    width: float                # kernel width R
+    grid: object
+    gravity: float = 0.0
+    shear_log: dict | None = None
+    first_particles: dict | None = None    # positions, radii, ids of the reference frame
+    last_particles: dict | None = None     # same, last frame
+
+
+@dataclass
+class Series:
+    index: np.ndarray
+    time: np.ndarray
+    step: np.ndarray
+    avg: dict                      # name -> (n, ...) central-region averages
+    slices: dict = field(default_factory=dict)   # frame position -> {field: (nx, nz, ...)}
+    x: np.ndarray = None
+    z: np.ndarray = None
+
+
+def _slice(fields, name, j):
+    a = fields[name]
+    return np.asarray(a[:, j, :], float)
+
+
+def load_series(writer, ctx: Context, select_times=()):
+    """Central averages of every frame on disk, and slices at the frames nearest ``select_times``.
+
+    Returns :class:`Series`.  ``writer`` is the :class:`cg.vtk.SeriesWriter` of the run."""
+    frames = writer.frames()
+    if not frames:
+        raise RuntimeError(f"no CG frames in {writer.outdir}")
+    idx = np.array([i for i, _ in frames])
+    times = np.array([t for _, t in frames])
+    keep = set()
+    for ts in select_times:
+        if ts is None:
+            continue
+        keep.add(int(np.argmin(np.abs(times - ts))))
+    grid = ctx.grid
+    j = grid.shape[1] // 2
+    x, z = grid.axis(0), grid.axis(2)
+    wl = ctx.wall_log
+    avg = {k: [] for k in ("rho", "P", "sigma", "eps", "eps_rate", "S", "u", "v", "_Pz")}
+    steps, slices = [], {}
+    for pos, (k, t) in enumerate(frames):
+        g, f, meta = read_vti(writer.path(k, "vti"))
+        steps.append(int(meta.get("step", round(t / 5e-5))))
+        row = ref.rows_at_steps(wl, [steps[-1]])[0]
+        c = ref.box_center(wl)[row]
+        L = ref.box_lengths(wl)[row]
+        mask = M.central_mask(x, z, c[[0, 2]], L[[0, 2]], REGION_FRAC)
+        avg["rho"].append(M.region_mean(_slice(f, "density", j), mask))
+        avg["P"].append(M.region_mean(_slice(f, "pressure", j), mask))
+        avg["sigma"].append(M.region_mean(_slice(f, "stress", j), mask))
+        avg["eps"].append(M.region_mean(_slice(f, "strain", j), mask))
+        avg["eps_rate"].append(M.region_mean(_slice(f, "strain_rate", j), mask))
+        avg["S"].append(M.region_mean(_slice(f, "power_density", j), mask))
+        avg["u"].append(M.region_mean(_slice(f, "displacement", j), mask))
+        avg["v"].append(M.region_mean(_slice(f, "velocity", j), mask))
+        # P(z) over the central x band, every frame (gravity: P_t at the probe height)
+        avg["_Pz"].append(band_profile(_slice(f, "pressure", j), 2, c, L, x=x, z=z))
+        if pos in keep:
+            slices[pos] = {n: _slice(f, n, j) for n in SLICE_FIELDS if n in f}
+    return Series(idx, times, np.array(steps), {k: np.array(v) for k, v in avg.items()},
+                  slices, x, z)
+
+
+def nearest(series: Series, t):
+    return int(np.argmin(np.abs(series.time - t)))
+
+
+def first_at_or_after(times, t):
+    """Index of the first frame at or after time t (the last frame if none)."""
+    times = np.asarray(times, float)
+    k = np.nonzero(times >= t - 1e-9)[0]
+    return int(k[0]) if k.size else len(times) - 1
+
+
+# ---------------------------------------------------------------------------------------------
+def frame_refs(ctx: Context, steps):
+    """Engine references at the given dump steps (dict of arrays)."""
+    wl = ctx.wall_log
+    rows = ref.rows_at_steps(wl, steps)
+    L = ref.box_lengths(wl)
+    V0 = ref.box_volume(wl)[0]
+    out = {
+        "rho": ref.density(wl, ctx.total_mass)[rows],
+        "P": ref.pressure(wl)[rows],
+        "P_mean_stress": ref.mean_stress(wl)[rows],
+        "p_axis": ref.axis_pressures(wl)[rows],
+        "tr_eps": ref.volume_strain(wl, V0=V0)[rows],
+        "tr_eps_eulerian": ref.volume_strain(wl, L0=L[0], definition="eulerian")[rows],
+        "eps_ii": ref.normal_strains(wl, L[0], "thesis")[rows],
+        "eps_ii_eulerian": ref.normal_strains(wl, L[0], "eulerian")[rows],
+        "tr_eps_rate": ref.volume_strain_rate(wl)[rows],
+        "eps_rate_ii": ref.normal_strain_rates(wl)[rows],
+        "S": ref.power_density(wl)[rows],
+        "L": L[rows], "c": ref.box_center(wl)[rows],
+        "L_dot": ref.box_rates(wl)[rows], "v_c": ref.center_velocity(wl)[rows],
+    }
+    return out
+
+
+def _trace(a):
+    return np.trace(a, axis1=-2, axis2=-1)
+
+
+def _offdiag_ratio(tensors, m):
+    """mean over the window of max |T_ij| (i ≠ j) / mean |T_ii|."""
+    T = tensors[m]
+    if T.size == 0:
+        return None
+    off = np.max(np.abs(T[:, [0, 0, 1], [1, 2, 2]]), axis=-1)
+    dia = np.mean(np.abs(T[:, [0, 1, 2], [0, 1, 2]]), axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = off / dia
+    r = r[np.isfinite(r)]
+    return float(r.mean()) if r.size else None
+
+
+def _nanmean_quiet(a, axis):
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(a, axis=axis)
+
+
+def band_profile(sl, along, center, lengths, frac=REGION_FRAC, x=None, z=None):
+    """Profile of a slice along x (``along=0``) or z (``along=2``), averaged over the central
+    band of the other axis (width = the black square's)."""
+    if along == 0:
+        band = np.abs(z - center[2]) <= 0.5 * frac * lengths[2]
+        return _nanmean_quiet(sl[:, band], axis=1)
+    band = np.abs(x - center[0]) <= 0.5 * frac * lengths[0]
+    return _nanmean_quiet(sl[band, :], axis=0)
+
+
+# ---------------------------------------------------------------------------------------------
+def analyse(ctx: Context, series: Series):
+    """Metrics, run info and plot data of one test: ``(metrics, info, plot)``."""
+    kind = ctx.spec.kind
+    fn = {"iso": _iso, "gravity": _gravity, "triax": _triax, "shear": _shear}[kind]
+    return fn(ctx, series)
+
+
+def _common(ctx, s):
+    R = frame_refs(ctx, s.step)
+    a = s.avg
+    cg = {
+        "rho": a["rho"], "P": a["P"],
+        "sigma_ii": -np.stack([a["sigma"][:, i, i] for i in range(3)], -1),
+        "tr_eps": _trace(a["eps"]), "eps_ii": np.stack([a["eps"][:, i, i] for i in range(3)], -1),
+        "eps_xz": a["eps"][:, 0, 2], "tr_eps_rate": _trace(a["eps_rate"]), "S": a["S"],
+    }
+    return R, cg
+
+
+def _log_series(ctx):
+    wl = ctx.wall_log
+    L = ref.box_lengths(wl)
+    return {
+        "t": np.asarray(wl["time"], float),
+        "rho": ref.density(wl, ctx.total_mass), "P": ref.pressure(wl),
+        "tr_eps": ref.volume_strain(wl), "tr_eps_eulerian": ref.volume_strain(wl, definition="eulerian"),
+        "tr_eps_rate": ref.volume_strain_rate(wl), "S": ref.power_density(wl),
+        "eps_ii": ref.normal_strains(wl, L[0], "thesis"),
+        "eps_ii_eulerian": ref.normal_strains(wl, L[0], "eulerian"),
+        "p_axis": ref.axis_pressures(wl),
+    }
+
+
+def _windows(ctx):
+    ph = ref.motion_phases(ctx.wall_log, ctx.spec.moving_walls)
+    return ph
+
+
+def _iso(ctx, s):
+    spec = ctx.spec
+    ph = _windows(ctx)
+    if ph["t_full"] is None:
+        raise RuntimeError("iso: no wall motion found in the wall log")
+    t_from = ph["t_full"] + spec.window_offset
+    t_to = ph["t_stop"]
+    R, cg = _common(ctx, s)
+    t = s.time
+    m = {}
+    m["rho"] = M.series_error(t, cg["rho"], R["rho"], t_from, t_to)
+    m["P"] = M.series_error(t, cg["P"], R["P"], t_from, t_to)
+    m["P_mean_stress"] = M.series_error(t, cg["P"], R["P_mean_stress"], t_from, t_to)
+    for i, c in enumerate("xyz"):
+        m[f"sigma_{c}{c}"] = M.series_error(t, cg["sigma_ii"][:, i], R["p_axis"][:, i], t_from, t_to)
+    m["tr_eps"] = M.series_error(t, cg["tr_eps"], R["tr_eps"], t_from, t_to)
+    m["tr_eps_eulerian"] = M.series_error(t, cg["tr_eps"], R["tr_eps_eulerian"], t_from, t_to)
+    # rates: only while every wall still moves at full speed (the reference is 0 afterwards)
+    m["tr_eps_rate"] = M.series_error(t, cg["tr_eps_rate"], R["tr_eps_rate"], t_from,
+                                      ph["t_first_stop"], include_to=False)
+    thold, tramp = ph["t_start"], ph["t_full"] - ph["t_start"]
+    a42 = ref.volume_strain_rate_a42(t, thold, tramp, t_to, R["tr_eps"][np.argmin(np.abs(t - t_to))])
+    m["tr_eps_rate_a42"] = M.series_error(t, cg["tr_eps_rate"], a42, t_from,
+                                          ph["t_first_stop"], include_to=False)
+    m["S"] = M.series_error(t, cg["S"], R["S"], t_from, ph["t_first_stop"], include_to=False)
+    win = M.window(t, t_from, t_to)
+    m["sigma_offdiag_ratio"] = _offdiag_ratio(s.avg["sigma"], win)
+    m["eps_offdiag_ratio"] = _offdiag_ratio(s.avg["eps"], win)
+
+    # profiles (Figs. 30-32): u_x at compression complete, v_x at the last frame at full speed
+    k_u = first_at_or_after(t, t_to)
+    moving = np.nonzero(M.window(t, ph["t_full"], ph["t_first_stop"], include_to=False))[0]
+    k_v = int(moving[-1]) if moving.size else k_u
+    margin = MARGIN_R["iso"] * ctx.width
+    prof = {}
+    for key, k, comp in (("u_x", k_u, "displacement"), ("v_x", k_v, "velocity")):
+        sl = s.slices.get(k)
+        if sl is None:
+            continue
+        c, L = R["c"][k], R["L"][k]
+        c0, L0 = ref.box_center(ctx.wall_log)[0], ref.box_lengths(ctx.wall_log)[0]
+        cgp = band_profile(sl[comp][..., 0], 0, c, L, x=s.x, z=s.z)
+        if key == "u_x":
+            ana = ref.affine_displacement(s.x, c0[0], L0[0], c[0], L[0])
+        else:
+            ana = ref.affine_velocity(s.x, c[0], L[0], R["v_c"][k][0], R["L_dot"][k][0])
+        lo, hi = c[0] - L[0] / 2, c[0] + L[0] / 2
+        st, err = M.profile_error(s.x, cgp, ana, lo, hi, margin, "max", PROFILE_THRESHOLD)
+        st.update(t=float(t[k]), boundary_distance_r=st["boundary_distance"] / ctx.mean_radius)
+        m[key] = st
+        prof[key] = {"x": s.x, "cg": cgp, "ana": ana, "err": err, "t": float(t[k]),
+                     "lo": lo, "hi": hi, "interval": st["interval"]}
+    if "u_x" in m:
+        m["boundary_distance_r"] = {"value": m["u_x"]["boundary_distance_r"],
+                                    "value_m": m["u_x"]["boundary_distance"],
+                                    "v_x_value": m.get("v_x", {}).get("boundary_distance_r"),
+                                    "from": "u_x profile", "threshold": PROFILE_THRESHOLD}
+    info = {"phases": ph, "window": [t_from, t_to], "rate_window": [t_from, ph["t_first_stop"]],
+            "t_end_frame": float(t[k_u]), "t_v_frame": float(t[k_v])}
+    plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx), "a42": a42, "profiles": prof,
+            "window": (t_from, t_to), "rate_window": (t_from, ph["t_first_stop"]),
+            "sigma": s.avg["sigma"], "eps": s.avg["eps"]}
+    return m, info, plot
+
+
+def _gravity(ctx, s):
+    wl = ctx.wall_log
+    t = s.time
+    R, cg = _common(ctx, s)
+    k = len(t) - 1
+    sl = s.slices.get(k)
+    if sl is None:
+        raise RuntimeError("gravity: the last frame's slice was not loaded")
+    c, L = R["c"][k], R["L"][k]
+    zlo, zhi = c[2] - L[2] / 2, c[2] + L[2] / 2
+    p_w = ref.wall_pressures(wl)[ref.rows_at_steps(wl, [s.step[k]])[0]]
+    p_top = float(p_w[5])
+    g = ctx.gravity
+    # the free surface: the top wall while the packing still presses on it, else the top of the
+    # highest particle
+    lp = ctx.last_particles
+    z_surf = float(np.max(lp["positions"][:, 2] + lp["radii"])) if lp is not None else zhi
+    weight_p = ctx.total_mass * g / (L[0] * L[1])
+    in_contact = p_top > 1e-3 * weight_p
+    z_top = zhi if in_contact else min(zhi, z_surf)
+    rho = ctx.total_mass / (L[0] * L[1] * (z_top - zlo))
+    P_cg = band_profile(sl["pressure"], 2, c, L, x=s.x, z=s.z)
+    szz_cg = -band_profile(sl["stress"][..., 2, 2], 2, c, L, x=s.x, z=s.z)
+    P_ana = ref.hydrostatic_pressure(s.z, rho, g, z_top, p_top)
+    margin = MARGIN_R["gravity"] * ctx.width
+    m = {}
+    st, err = M.profile_error(s.z, P_cg, P_ana, zlo, z_top, margin, "local", PROFILE_THRESHOLD)
+    st.update(t=float(t[k]), boundary_distance_r=st["boundary_distance"] / ctx.mean_radius,
+              rho=rho, z_top=z_top, p_top=p_top, top_in_contact=bool(in_contact),
+              side_pressure_ratio=float(np.mean(p_w[:4]) / p_w[4]) if p_w[4] > 0 else None)
+    m["P_z"] = st
+    st2, err2 = M.profile_error(s.z, szz_cg, P_ana, zlo, z_top, margin, "local", PROFILE_THRESHOLD)
+    m["sigma_zz_z"] = st2
+    # monotone: P_CG non-increasing with z over the interval (2 % of max tolerance)
+    zi = (s.z >= zlo + margin) & (s.z <= z_top - margin)
+    Pi = P_cg[zi]
+    d = np.diff(Pi)
+    tol = 0.02 * np.nanmax(np.abs(Pi)) if Pi.size else 0.0
+    m["P_z_monotone"] = {"monotone": bool(np.all(d <= tol)) if d.size else False,
+                         "n_increasing_steps": int(np.sum(d > tol)), "n": int(d.size),
+                         "tolerance_Pa": float(tol)}
+    # P_t at the probe height (thesis: z = −0.34 m, 9 cm above the bottom wall)
+    z_p = zlo + margin
+    P_t_cg = np.array([_probe(s, ctx, kk, z_p) for kk in range(len(t))])
+    P_t_ana = float(ref.hydrostatic_pressure(z_p, rho, g, z_top, p_top))
+    e_end = M.rel_error(P_t_cg[-1], P_t_ana)
+    late = M.window(t, t[-1] - 0.25 * (t[-1] - t[0]), None)
+    m["P_t"] = {"mean_abs": float(abs(e_end)), "std_abs": None, "bias": float(e_end), "n": 1,
+                "z_probe": z_p, "t": float(t[-1]), "P_cg": float(P_t_cg[-1]), "P_ana": P_t_ana,
+                "last_quarter": M.stats(M.rel_error(P_t_cg[late], P_t_ana))}
+    # u_z of the top layer (thesis A.4.6: the top wall's travel = the top layer's)
+    prof_u = None
+    fp = ctx.first_particles
+    if fp is not None and lp is not None:
+        z0 = fp["positions"][:, 2]
+        top = z0 > z0.max() - ctx.mean_radius
+        ids_top = fp["ids"][top]
+        o = np.argsort(lp["ids"])
+        kk = o[np.searchsorted(lp["ids"][o], ids_top)]
+        k0 = np.nonzero(top)[0]
+        u_ref = float(np.mean(lp["positions"][kk, 2] - fp["positions"][k0, 2]))
+        z_layer = float(np.mean(lp["positions"][kk, 2]))
+        uz = band_profile(sl["displacement"][..., 2], 2, c, L, x=s.x, z=s.z)
+        ok = np.isfinite(uz)
+        u_cg = float(np.interp(z_layer, s.z[ok], uz[ok]))
+        e = M.rel_error(u_cg, u_ref)
+        m["u_z_top"] = {"mean_abs": float(abs(e)), "std_abs": None, "bias": float(e), "n": 1,
+                        "u_ref": u_ref, "u_cg": u_cg, "abs_error": u_cg - u_ref, "z_layer": z_layer,
+                        "n_top_particles": int(top.sum())}
+        prof_u = {"z": s.z, "cg": uz, "z_layer": z_layer, "u_ref": u_ref}
+    info = {"z_top": z_top, "p_top": p_top, "rho": rho, "z_probe": z_p, "t_end": float(t[-1])}
+    plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx),
+            "Pz": {"z": s.z, "cg": P_cg, "szz": szz_cg, "ana": P_ana, "err": err, "lo": zlo,
+                   "hi": z_top, "interval": st["interval"], "t": float(t[-1])},
+            "Pt": {"t": t, "cg": P_t_cg, "ana": P_t_ana, "z": z_p}, "uz": prof_u,
+            "sigma": s.avg["sigma"], "eps": s.avg["eps"], "window": (None, None)}
+    return m, info, plot
+
+
+def _probe(s, ctx, k, z_p):
+    """P_CG at height z_p (linear interpolation in z), averaged over the central x band, frame k."""
+    prof = s.avg.get("_Pz")
+    if prof is None:
+        return np.nan
+    ok = np.isfinite(prof[k])
+    return float(np.interp(z_p, s.z[ok], prof[k][ok])) if ok.any() else np.nan
+
+
+def _triax(ctx, s):
+    spec = ctx.spec
+    ph = _windows(ctx)
+    t_from = ph["t_full"] + spec.window_offset
+    t_to = ph["t_stop"]
+    R, cg = _common(ctx, s)
+    t = s.time
+    m = {}
+    for i, c in enumerate("xyz"):
+        m[f"eps_{c}{c}"] = M.series_error(t, cg["eps_ii"][:, i], R["eps_ii"][:, i], t_from, t_to)
+        m[f"eps_{c}{c}_eulerian"] = M.series_error(t, cg["eps_ii"][:, i], R["eps_ii_eulerian"][:, i],
+                                                 t_from, t_to)
+    m["tr_eps"] = M.series_error(t, cg["tr_eps"], R["tr_eps"], t_from, t_to)
+    m["tr_eps_eulerian"] = M.series_error(t, cg["tr_eps"], R["tr_eps_eulerian"], t_from, t_to)
+    m["P_mean_stress"] = M.series_error(t, cg["P"], R["P_mean_stress"], t_from, t_to)
+    for i, c in enumerate("xyz"):
+        m[f"sigma_{c}{c}"] = M.series_error(t, cg["sigma_ii"][:, i], R["p_axis"][:, i], t_from, t_to)
+    info = {"phases": ph, "window": [t_from, t_to]}
+    plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx), "window": (t_from, t_to),
+            "sigma": s.avg["sigma"], "eps": s.avg["eps"]}
+    return m, info, plot
+
+
+def shear_phases(shear_log, rtol=1e-6):
+    t = np.asarray(shear_log["time"], float)
+    om = np.abs(np.asarray(shear_log["omega"], float))
+    omax = float(om.max())
+    if omax <= 0:
+        raise RuntimeError("shear: omega is zero throughout the shear log")
+    moving = om > rtol * omax
+    k_full = int(np.argmax(om >= (1 - rtol) * omax))
+    k_stop = min(int(np.nonzero(moving)[0][-1]) + 1, t.size - 1)
+    return {"t_start": float(t[int(np.argmax(moving))]), "t_full": float(t[k_full]),
+            "t_first_stop": float(t[k_stop]), "t_stop": float(t[k_stop]), "omega_max": omax,
+            "theta_end": float(np.asarray(shear_log["theta"])[-1])}
+
+
+def _shear(ctx, s):
+    spec = ctx.spec
+    sh = ctx.shear_log
+    if sh is None:
+        raise RuntimeError("shear: post/shear.txt (rotation angle log) is missing")
+    ph = shear_phases(sh)
+    t_from = ph["t_full"] + spec.window_offset
+    t_to = ph["t_stop"]
+    R, cg = _common(ctx, s)
+    t = s.time
+    rows = ref.rows_at_steps(sh, s.step)
+    theta = np.asarray(sh["theta"], float)[rows]
+    omega = np.asarray(sh["omega"], float)[rows]
+    exz_ref = ref.shear_strain_xz(theta)
+    m = {"eps_xz": M.series_error(t, cg["eps_xz"], exz_ref, t_from, t_to)}
+    win = M.window(t, t_from, t_to)
+    m["tr_eps_abs_mean"] = {"value": float(np.nanmean(np.abs(cg["tr_eps"][win]))) if win.any() else None,
+                            "ref": 0.0, "note": "Eq. (14c): 0"}
+    V = ref.box_volume(ctx.wall_log)[ref.rows_at_steps(ctx.wall_log, s.step)]
+    torques = np.stack([np.asarray(sh["T_xlo_y"], float)[rows], np.asarray(sh["T_xhi_y"], float)[rows]], -1)
+    S_ref = ref.rotation_power_density(torques, omega, V)
+    m["S"] = M.series_error(t, cg["S"], S_ref, t_from, ph["t_first_stop"], include_to=False)
+    # u_x(z) at the end vs tan θ (z − z_c)
+    k = first_at_or_after(t, t_to)
+    prof = None
+    sl = s.slices.get(k)
+    if sl is not None:
+        c, L = R["c"][k], R["L"][k]
+        c0 = ref.box_center(ctx.wall_log)[0]
+        uxz = band_profile(sl["displacement"][..., 0], 2, c, L, x=s.x, z=s.z)
+        ana = ref.shear_displacement_x(s.z, c[2], theta[k]) + (c[0] - c0[0])
+        margin = MARGIN_R["shear"] * ctx.width
+        lo, hi = c[2] - L[2] / 2, c[2] + L[2] / 2
+        st, err = M.profile_error(s.z, uxz, ana, lo, hi, margin, "max", PROFILE_THRESHOLD)
+        st.update(t=float(t[k]), boundary_distance_r=st["boundary_distance"] / ctx.mean_radius)
+        m["u_x_z"] = st
+        prof = {"z": s.z, "cg": uxz, "ana": ana, "err": err, "lo": lo, "hi": hi,
+                "interval": st["interval"], "t": float(t[k])}
+    sh_t = np.asarray(sh["time"], float)
+    info = {"phases": ph, "window": [t_from, t_to]}
+    plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx), "window": (t_from, t_to),
+            "exz_ref": exz_ref, "exz_log": (sh_t, ref.shear_strain_xz(np.asarray(sh["theta"], float))),
+            "S_ref": S_ref, "profile": prof, "sigma": s.avg["sigma"], "eps": s.avg["eps"]}
+    return m, info, plot

@@ -1,0 +1,294 @@
+"""``metrics.json`` and ``report.md`` of one test: every number beside the thesis' (Table 1 and
+the text of §4.1.1 / A.4), with a plain better/worse column."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from cg.vtk import atomic_path
+
+from .config import QUANTITY_LABELS, TABLE1_GRADES
+
+# metric keys reported per kind, in order (headline first); all have mean_abs ± std_abs
+ROWS = {
+    "iso": ["rho", "P", "tr_eps", "tr_eps_rate", "S", "u_x", "v_x", "boundary_distance_r",
+            "tr_eps_eulerian", "tr_eps_rate_a42", "P_mean_stress", "sigma_xx", "sigma_yy",
+            "sigma_zz"],
+    "gravity": ["P_z", "P_t", "u_z_top", "sigma_zz_z"],
+    # (triax tr ε crosses zero, so its relative error is meaningless: metrics.json only;
+    #  shear S: the wall power is tiny and S_CG is noise, metrics.json only)
+    "triax": ["eps_xx", "eps_yy", "eps_zz", "eps_xx_eulerian", "eps_yy_eulerian",
+              "eps_zz_eulerian", "P_mean_stress", "sigma_xx", "sigma_yy", "sigma_zz"],
+    "shear": ["eps_xz", "u_x_z"],
+}
+
+
+def _jdefault(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _clean(o):
+    """NaN/inf → None so that metrics.json is strict JSON."""
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _clean(o.tolist())
+    if isinstance(o, (float, np.floating)):
+        return float(o) if math.isfinite(o) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return o
+
+
+def headline(m):
+    """(mean, std) of a metric entry (boundary distance: value in r̄)."""
+    if m is None:
+        return None, None
+    if "mean_abs" in m:
+        return m.get("mean_abs"), m.get("std_abs")
+    if "value" in m:
+        return m.get("value"), None
+    return None, None
+
+
+def verdict(ours, thesis):
+    if ours is None or thesis is None:
+        return "—"
+    if math.isclose(ours, thesis, rel_tol=1e-9):
+        return "same"
+    return "better" if ours < thesis else "worse"
+
+
+def comparison(spec, metrics):
+    rows = []
+    for key in ROWS[spec.kind]:
+        if key not in metrics:
+            continue
+        ours, ours_sd = headline(metrics[key])
+        th = spec.thesis.get(key)
+        th_mean = th["mean_abs"] if th else None
+        rows.append({"quantity": key, "label": QUANTITY_LABELS.get(key, key), "ours_mean": ours,
+                     "ours_std": ours_sd, "n": metrics[key].get("n"),
+                     "thesis_mean": th_mean, "thesis_std": th["std_abs"] if th else None,
+                     "thesis_window": th["window"] if th else None,
+                     "verdict": verdict(ours, th_mean)})
+    return rows
+
+
+def _fmt(v, pct=True, digits=3):
+    if v is None:
+        return "—"
+    if pct:
+        return f"{100 * v:.{max(digits - 2, 1)}f} %"
+    return f"{v:.{digits}g}"
+
+
+def _pm(mean, sd, pct=True):
+    if mean is None:
+        return "—"
+    if sd is None:
+        return _fmt(mean, pct)
+    return f"{_fmt(mean, pct)} ± {_fmt(sd, pct)}"
+
+
+def write_outputs(spec, resdir: Path, metrics, run_info, figs):
+    resdir = Path(resdir)
+    resdir.mkdir(parents=True, exist_ok=True)
+    comp = comparison(spec, metrics)
+    data = _clean({"test": spec.name, "title": spec.title, "size": run_info["size"],
+                   "thesis_column": spec.thesis_column, "thesis_section": spec.thesis_section,
+                   "metrics": metrics, "thesis": spec.thesis, "comparison": comp,
+                   "thesis_table1_grades": TABLE1_GRADES.get(spec.thesis_column, {}),
+                   "figures": figs, "run": run_info})
+    with atomic_path(resdir / "metrics.json") as tmp:
+        Path(tmp).write_text(json.dumps(data, indent=2, default=_jdefault) + "\n")
+    with atomic_path(resdir / "report.md") as tmp:
+        Path(tmp).write_text(render(spec, data))
+    return data
+
+
+def render(spec, data):
+    r = data["run"]
+    m = data["metrics"]
+    size = data["size"]
+    L = []
+    L.append(f"# {spec.title} — {size} size")
+    L.append("")
+    L.append(f"Thesis: Ahlman (2020) {spec.thesis_section}, Table 1 column \"{spec.thesis_column}\". "
+             f"Engine: LIGGGHTS-PUBLIC 3.8.0 (the thesis used AGX Dynamics).")
+    L.append("")
+    L.append("## Setup")
+    L.append("")
+    L.append("| | |")
+    L.append("|---|---|")
+    L.append(f"| particles | {r['n_particles']} (total mass {r['total_mass_kg']:.4g} kg) |")
+    L.append(f"| box at t = 0 / end (m) | {' × '.join(f'{v:.4f}' for v in r['box_initial_m'])} / "
+             f"{' × '.join(f'{v:.4f}' for v in r['box_final_m'])} |")
+    L.append(f"| mean diameter d (mass-weighted) | {r['mean_diameter_m']:.4g} m (r̄ = {r['mean_radius_m']:.4g} m) |")
+    L.append(f"| kernel | Gaussian, R = {r['kernel_width_d']:g} d = {r['kernel_width_m']:.4g} m, cutoff 3R |")
+    L.append(f"| grid | {' × '.join(map(str, r['grid_shape']))} voxels, L = R/2 = {r['voxel_m']:.4g} m, "
+             f"xz-plane through the box centre |")
+    L.append(f"| frames | {r['n_frames']} (every dump), t_end = {r['t_end_s']:.4g} s |")
+    L.append(f"| central region | middle 50 % of the box in x and z, middle y-layer (the thesis' black square) |")
+    if "window" in r and r["window"]:
+        w = r["window"]
+        L.append(f"| averaging window | {w[0]:.4g} s < t ≤ {w[1]:.4g} s (after the acceleration phase until "
+                 f"the walls stop) |")
+    if "rate_window" in r:
+        w = r["rate_window"]
+        L.append(f"| rate window (tr ε̇, S) | {w[0]:.4g} s < t < {w[1]:.4g} s (walls at full speed) |")
+    ke = r.get("kinetic_energy")
+    if ke:
+        L.append(f"| kinetic energy (window) | max {ke['max_J']:.3g} J, mean {ke['mean_J']:.3g} J: rms particle "
+                 f"speed up to {ke['v_rms_max_m_s']:.3g} m/s (mean {ke['v_rms_mean_m_s']:.3g} m/s)"
+                 + (f"; wall speed {r['phases']['v_max']:.3g} m/s" if r.get("phases", {}).get("v_max") else "")
+                 + " |")
+    L.append(f"| VTK series | `{Path(r['vtk_series']).name}` in `{Path(r['vtk_series']).parent}` |")
+    tm = r.get("timings", {})
+    if tm:
+        L.append("| run times | " + ", ".join(f"{k.replace('_s', '')} {v} s" for k, v in tm.items()
+                                             if v is not None) + " |")
+    L.append("")
+    L.append("## Errors against the engine references")
+    L.append("")
+    L.append("Mean |relative error| ± standard deviation over the window (profiles: over the central "
+             "interval, normalised by max |analytic| for u_x, v_x as in the thesis; P(z) locally).")
+    L.append("")
+    L.append("| quantity | compared | ours | thesis (Table 1 / text) | thesis window | ours vs thesis |")
+    L.append("|---|---|---|---|---|---|")
+    for c in data["comparison"]:
+        pct = c["quantity"] != "boundary_distance_r"
+        ours = _pm(c["ours_mean"], c["ours_std"], pct)
+        th = _pm(c["thesis_mean"], c["thesis_std"], pct)
+        if not pct:
+            ours = f"{c['ours_mean']:.2f} r̄" if c["ours_mean"] is not None else "—"
+            th = f"{c['thesis_mean']:.2f} r̄" if c["thesis_mean"] is not None else "—"
+        L.append(f"| `{c['quantity']}` | {c['label']} | {ours} | {th} | {c['thesis_window'] or ''} | "
+                 f"**{c['verdict']}** |")
+    L.append("")
+    worse = [c for c in data["comparison"] if c["verdict"] == "worse"]
+    better = [c for c in data["comparison"] if c["verdict"] == "better"]
+    if worse:
+        L.append("**Worse than the thesis:** " + "; ".join(
+            f"`{c['quantity']}` ({_fmt(c['ours_mean'], c['quantity'] != 'boundary_distance_r')} vs "
+            f"{_fmt(c['thesis_mean'], c['quantity'] != 'boundary_distance_r')})" for c in worse) + ".")
+    else:
+        L.append("**Worse than the thesis:** none of the quantities with a thesis number.")
+    if better:
+        L.append("")
+        L.append("Better than the thesis: " + ", ".join(f"`{c['quantity']}`" for c in better) + ".")
+    L.append("")
+    L.extend(_details(spec, m, r))
+    L.append("")
+    L.append("## Figures")
+    L.append("")
+    for name, desc in data["figures"].items():
+        L.append(f"- `figures/{name}`: {desc}")
+    L.append("")
+    grades = data.get("thesis_table1_grades") or {}
+    if grades:
+        L.append("## Thesis Table 1 grades for this test (qualitative)")
+        L.append("")
+        L.append(", ".join(f"{k}: {v}" for k, v in grades.items()))
+        L.append("")
+    L.extend(_caveats(spec, size, r))
+    return "\n".join(L) + "\n"
+
+
+def _details(spec, m, r):
+    L = ["## Details", ""]
+    if spec.kind == "iso":
+        for k in ("u_x", "v_x"):
+            if k in m:
+                e = m[k]
+                L.append(f"- `{k}` profile at t = {e['t']:.4g} s over {e['interval'][0]:.4f} < x < "
+                         f"{e['interval'][1]:.4f} m: error > 5 % within {e['boundary_distance']:.4f} m of the "
+                         f"walls ({e['boundary_distance_r']:.2f} r̄; lo {e['boundary_distance_lo']:.4f} m, "
+                         f"hi {e['boundary_distance_hi']:.4f} m). Thesis: 4.8 cm = 2.7 r̄.")
+        for k, lab in (("sigma_offdiag_ratio", "σ_ij (i≠j) / mean |σ_ii|"),
+                       ("eps_offdiag_ratio", "ε_ij (i≠j) / mean |ε_ii|")):
+            if m.get(k) is not None:
+                L.append(f"- {lab} over the window: {100 * m[k]:.2f} % (analytically 0; thesis: "
+                         f"\"a few percent\" for σ).")
+        for k in ("rho", "P", "tr_eps", "tr_eps_rate", "S"):
+            if k in m and m[k].get("bias") is not None:
+                L.append(f"- `{k}`: signed mean error {100 * m[k]['bias']:+.2f} %, max {100 * m[k]['max_abs']:.2f} %, "
+                         f"{m[k]['n']} frames.")
+    elif spec.kind == "gravity":
+        e = m.get("P_z", {})
+        if e:
+            L.append(f"- Eq. (15) with ρ = M/V = {e['rho']:.5g} kg/m³, z_top = {e['z_top']:.4f} m "
+                     f"({'top wall, still pressed' if e['top_in_contact'] else 'free surface'}), "
+                     f"p_top = {e['p_top']:.4g} Pa (top wall pressure), g = 9.81 m/s².")
+            L.append(f"- P(z) interval {e['interval'][0]:.4f} < z < {e['interval'][1]:.4f} m, error > 5 % within "
+                     f"{e['boundary_distance']:.4f} m of a wall ({e['boundary_distance_r']:.2f} r̄).")
+        mono = m.get("P_z_monotone")
+        if mono:
+            L.append(f"- P_CG(z) monotone (non-increasing upwards, tolerance {mono['tolerance_Pa']:.3g} Pa): "
+                     f"{mono['monotone']} ({mono['n_increasing_steps']} of {mono['n']} steps increase).")
+        pt = m.get("P_t")
+        if pt:
+            L.append(f"- P_t at z = {pt['z_probe']:.4f} m: CG {pt['P_cg']:.5g} Pa vs {pt['P_ana']:.5g} Pa at "
+                     f"t = {pt['t']:.4g} s (signed {100 * pt['bias']:+.2f} %).")
+        u = m.get("u_z_top")
+        if u:
+            L.append(f"- top layer ({u['n_top_particles']} particles): travel {u['u_ref']:.4g} m, CG u_z at "
+                     f"z = {u['z_layer']:.4f} m {u['u_cg']:.4g} m (abs error {u['abs_error']:.3g} m, "
+                     f"signed {100 * u['bias']:+.2f} %). Thesis (cubic): −5.5e-4 m, −2.1 %.")
+        if e and e.get("side_pressure_ratio") is not None and e["side_pressure_ratio"] < 0.05:
+            L.append(f"- The side walls carry {100 * e['side_pressure_ratio']:.2g} % of the bottom pressure: "
+                     "the lattice transmits no lateral stress, so P = −σ_zz/3 and cannot follow the "
+                     "liquid model ρ g h; compare `sigma_zz_z`.")
+        if "sigma_zz_z" in m:
+            s = m["sigma_zz_z"]
+            L.append(f"- −σ_zz,CG(z) against the same line: {_pm(s['mean_abs'], s['std_abs'])} "
+                     "(the vertical force balance; P also contains the lateral stresses, which a "
+                     "granular packing does not carry like a liquid).")
+    elif spec.kind == "triax":
+        L.append("- ε_ii from the wall planes: thesis definition (L − L0)/L0 (Eq. 13b) and the Eulerian "
+                 "(L − L0)/L (what ∂u/∂x in the current configuration gives for affine motion).")
+    elif spec.kind == "shear":
+        te = m.get("tr_eps_abs_mean", {})
+        if te.get("value") is not None:
+            L.append(f"- mean |tr ε_CG| over the window: {te['value']:.3g} (Eq. 14c: 0).")
+        ph = r.get("phases", {})
+        if ph:
+            L.append(f"- ω reaches {ph['omega_max']:.3g} rad/s at t = {ph['t_full']:.4g} s; walls stop at "
+                     f"t = {ph['t_stop']:.4g} s, θ = {np.degrees(ph['theta_end']):.3g}°.")
+    return L
+
+
+def _caveats(spec, size, r):
+    L = ["## Differences from the thesis", ""]
+    L.append("- Engine: LIGGGHTS Hertz contacts with restitution 0.5 and Poisson 0.3 (AGX NDEM in the "
+             "thesis), dt = 5e-5 s; walls move with prescribed velocities (no motor inertia).")
+    L.append("- References are computed from the wall log (positions, velocities, forces on the walls) "
+             "at every dump: ρ = M/V, P = Σ|F_n|/ΣA, tr ε = ΔV/V0, tr ε̇ = V̇/V = Σ L̇/L, S = −ΣF·v/V. "
+             "The thesis' tr ε̇ (A.4.2) was a piecewise fit; it is reported too (`tr_eps_rate_a42`).")
+    L.append("- Stress kernel: the exact Gaussian line integral of Eq. (9) for every contact (the thesis "
+             "used a Heaviside cube of side 2L for the stress); the kinetic stress is included in σ.")
+    if size == "small":
+        L.append(f"- **Small size**: the sample is only ≈ 6 mean diameters wide, so R = {r['kernel_width_d']:g} d "
+                 "(not 1.5 d) and every quantity is closer to the walls (in units of R) than in the "
+                 "thesis; the numbers are a smoke test, not a reproduction.")
+    if spec.kind == "shear":
+        L.append("- ε_xz reference = ½ tan θ (Eq. 13c prints (L/2) tan θ, which is not dimensionless). "
+                 "Our ω ramp lasts TRAMP = 0.25 s (sims/liggghts/in.shear), the thesis' 0.1 s, so the "
+                 "window starts when ω reaches its maximum.")
+    if spec.kind == "gravity":
+        L.append("- The top wall stays fixed (the thesis lowered a light top wall after 2 s to find the "
+                 "top); P_ana includes the remaining top-wall pressure p_top.")
+    return L

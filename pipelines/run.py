@@ -1,0 +1,463 @@
+"""Run one thesis test end to end: simulate, coarse-grain every frame, compare, report.
+
+    python -m pipelines.run TEST [--size small|full] [--engine liggghts] [--np N]
+                            [--runs runs] [--results results] [--vars "-var NAME value ..."]
+                            [--width-d 1.5] [--force-sim] [--force-cg] [-q]
+
+TEST is one of iso, iso-cubic, gravity, gravity-cubic, triax, shear (thesis §3.1.3, tests
+(i)–(vi)).  Steps, each skipped when its outputs are complete:
+
+1. simulation: ``sims/liggghts/run.sh`` into ``<runs>/<test>_<size>/`` (it creates the sample
+   under ``<runs>/samples/`` first if missing); a marker ``pipeline_sim.json`` is written at the
+   end and the step is skipped while the marker matches the settings;
+2. coarse graining of every dump frame on the thesis' slab grid ({N, 3, N}, N = 50, xz-plane
+   through the sample centre, Gaussian R = 2L, R = 1.5 d at full size) into the VTK series
+   ``<results>/<test>[-small]/vtk/cg.pvd`` (+ ``.vti`` and ``.npz`` per frame); frames already
+   written are skipped;
+3. analysis against the engine references, figures (PNG), ``metrics.json`` and ``report.md``
+   in ``<results>/<test>[-small]/`` (always redone: cheap).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import DUMPEVERY_FULL, N_VOXELS, TESTS, THICKNESS, WIDTH_D
+
+log = logging.getLogger("pipelines")
+ROOT = Path(__file__).resolve().parent.parent
+RUN_SH = ROOT / "sims" / "liggghts" / "run.sh"
+DT = 5e-5                      # sims/liggghts/inc/materials.in
+WRITE_FIELDS = ("density", "velocity", "volume_fraction", "displacement", "stress",
+                "kinetic_stress", "pressure", "strain", "strain_rate", "power_density")
+SIM_MARKER = "pipeline_sim.json"
+CG_CONFIG = "cg_config.json"
+
+
+class PipelineError(RuntimeError):
+    pass
+
+
+def _write_json(path, obj):
+    from cg.vtk import atomic_path
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(json.dumps(obj, indent=2, default=_jdefault) + "\n")
+
+
+def _jdefault(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. simulation
+# ---------------------------------------------------------------------------------------------
+def sim_settings(spec, size, np_, vars_):
+    v = vars_ or ""
+    if size == "full" and spec.sim in DUMPEVERY_FULL and "DUMPEVERY" not in v:
+        v = (v + f" -var DUMPEVERY {DUMPEVERY_FULL[spec.sim]}").strip()
+    return {"engine": "liggghts", "sim": spec.sim, "sample": spec.sample, "size": size,
+            "np": int(np_), "vars": v}
+
+
+def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=False, timeout=None):
+    """Run the LIGGGHTS test unless ``rundir`` holds a finished run with the same settings."""
+    settings = sim_settings(spec, size, np_, vars_)
+    marker = rundir / SIM_MARKER
+    sample_dir = samples / f"{spec.sample}_{size}"
+    if marker.is_file() and not force:
+        try:
+            done = json.loads(marker.read_text())
+        except ValueError:
+            done = {}
+        same_sample = done.get("sample_stamp") == _stamp(sample_dir / "sample.restart")
+        if done.get("settings") == settings and same_sample and (rundir / "post" / "walls.txt").is_file():
+            log.info("simulation: %s is complete (%s), skipping", rundir, marker.name)
+            return done
+        log.info("simulation: %s has a different or broken run%s, rerunning", rundir,
+                 "" if same_sample else " (the sample changed)")
+    if shutil.which(os.environ.get("LIGGGHTS", "liggghts")) is None:
+        raise PipelineError("LIGGGHTS ('liggghts') is not on PATH: run 'make deb' (Debian "
+                            "package liggghts) or set LIGGGHTS=/path/to/liggghts")
+    if not RUN_SH.is_file():
+        raise PipelineError(f"{RUN_SH} is missing")
+    rundir.mkdir(parents=True, exist_ok=True)
+    marker.unlink(missing_ok=True)
+    cmd = ["bash", str(RUN_SH), spec.sim, f"SIZE={size}", f"SAMPLE={spec.sample}",
+           f"OUT={rundir}", f"NP={int(np_)}"]
+    if timeout:
+        cmd.append(f"TIMEOUT={int(timeout)}")
+    if settings["vars"]:
+        cmd.append(f"VARS={settings['vars']}")
+    env = dict(os.environ, SAMPLES=str(samples))
+    if not (sample_dir / "sample.restart").is_file():
+        log.info("sample %s is missing: run.sh creates it first", sample_dir)
+    log.info("simulation: %s", " ".join(shlex.quote(c) for c in cmd))
+    t0 = time.time()
+    logf = rundir / "pipeline_sim.log"
+    with open(logf, "w") as fh:
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             env=env, cwd=str(ROOT))
+        stop = threading.Event()
+        beat = threading.Thread(target=_heartbeat, args=(stop, [sample_dir / "screen.txt",
+                                                                rundir / "screen.txt"], t0), daemon=True)
+        beat.start()
+        try:
+            for line in p.stdout:
+                fh.write(line)
+                fh.flush()
+                log.info("  run.sh: %s", line.rstrip())
+            rc = p.wait()
+        finally:
+            stop.set()
+    wall = time.time() - t0
+    if rc != 0:
+        raise PipelineError(f"simulation failed (rc {rc}), see {logf} and {rundir}/screen.txt")
+    if not (rundir / "post" / "walls.txt").is_file():
+        raise PipelineError(f"simulation finished but {rundir}/post/walls.txt is missing")
+    done = {"settings": settings, "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "wall_clock_s": round(wall, 1), "runtime_txt": _read(rundir / "runtime.txt"),
+            "command": cmd, "sample": str(sample_dir),
+            "sample_stamp": _stamp(sample_dir / "sample.restart")}
+    _write_json(marker, done)
+    log.info("simulation: done in %.1f s (%s)", wall, done["runtime_txt"])
+    return done
+
+
+def _heartbeat(stop, screens, t0, every=60.0):
+    """Log the latest LIGGGHTS thermo line (step, time) of the newest screen.txt every minute."""
+    while not stop.wait(every):
+        live = [p for p in screens if p.is_file() and p.stat().st_mtime >= t0]
+        if not live:
+            continue
+        path = max(live, key=lambda p: p.stat().st_mtime)
+        try:
+            with open(path, "rb") as fh:
+                fh.seek(0, 2)
+                fh.seek(max(0, fh.tell() - 4000))
+                tail = fh.read().decode("ascii", "replace").splitlines()
+        except OSError:
+            continue
+        rows = [r.split() for r in tail if r.split() and r.split()[0].isdigit() and len(r.split()) > 3]
+        if rows:
+            log.info("simulation running (%s): step %s, t = %s s, %.0f s elapsed", path.parent.name,
+                     rows[-1][0], rows[-1][1], time.time() - t0)
+
+
+def _stamp(p):
+    """(size, mtime) of a file, None if missing: tells whether a sample was remade."""
+    try:
+        st = Path(p).stat()
+    except OSError:
+        return None
+    return [st.st_size, st.st_mtime_ns]
+
+
+def _read(p):
+    try:
+        return Path(p).read_text().strip()
+    except OSError:
+        return None
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. coarse graining
+# ---------------------------------------------------------------------------------------------
+def _globs(rundir):
+    post = rundir / "post"
+    return (str(post / "part.*.dump"), str(post / "contacts.*.dump"),
+            str(post / "wallcontacts.*.dump"), str(post / "walls.txt"))
+
+
+def cg_setup(rundir: Path, size, width_d=None):
+    """Reference frame, kernel and slab grid of a run (thesis Fig. 19: {N, 3, N}, xz-plane
+    through the centre of the wall box at t = 0, R = 2L)."""
+    from cg import io
+    from cg.grid import Grid
+    from cg.kernel import Gaussian
+
+    from . import references as ref
+
+    parts, cont, walls, wlog = _globs(rundir)
+    steps = io.list_steps(parts)
+    if not steps:
+        raise PipelineError(f"{rundir}/post: no particle dumps")
+    wall_log = io.read_wall_log(wlog)
+    first = next(io.iter_frames(parts, cont, walls, dt=DT, steps=[steps[0]], wall_log=wall_log))
+    d = first.mean_diameter()
+    wd = WIDTH_D[size] if width_d is None else float(width_d)
+    R = wd * d
+    center = ref.box_center(wall_log)[0]
+    grid = Grid.slab(center, R / 2, n=N_VOXELS, thickness=THICKNESS, plane="xz")
+    return {"steps": steps, "wall_log": wall_log, "first": first, "d": d, "width_d": wd,
+            "kernel": Gaussian(R), "grid": grid}
+
+
+def coarse_grain_series(rundir: Path, vtkdir: Path, setup, sim_id, force=False, quiet=False):
+    """Coarse-grain every dump frame into ``vtkdir`` (skips frames already written)."""
+    from tqdm import tqdm
+
+    from cg import io
+    from cg.fields import coarse_grain
+    from cg.vtk import SeriesWriter, atomic_path
+
+    grid, kernel, first = setup["grid"], setup["kernel"], setup["first"]
+    config = {"sim": sim_id, "kernel": kernel.as_dict(), "width_d": setup["width_d"],
+              "mean_diameter": setup["d"], "grid": grid.as_dict(), "reference_step": first.step,
+              "fields": list(WRITE_FIELDS), "steps": [int(s) for s in setup["steps"]]}
+    cfg_path = vtkdir / CG_CONFIG
+    if vtkdir.exists():
+        try:
+            old = json.loads(cfg_path.read_text())
+        except (OSError, ValueError):
+            old = None
+        if force or old != config:
+            n_old = len(list(vtkdir.glob("cg_*")))
+            if n_old:
+                log.info("coarse graining: settings or simulation changed, removing %d old files in %s",
+                         n_old, vtkdir)
+            for p in vtkdir.glob("cg_*"):
+                p.unlink()
+            for p in vtkdir.glob("cg.*"):
+                p.unlink()
+    vtkdir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(cfg_path) as tmp:
+        Path(tmp).write_text(json.dumps(config, indent=2))
+    steps = setup["steps"]
+    writer = SeriesWriter(vtkdir, "cg", formats=("vti",), pvd_each_frame=False)
+    todo = [(k, s) for k, s in enumerate(steps) if not writer.done(k)]
+    log.info("coarse graining: %d frames, Gaussian R = %.4g m (%.2f d, d = %.4g m), L = %.4g m, "
+             "grid %s, %d already written -> %s", len(steps), kernel.width, setup["width_d"],
+             setup["d"], grid.spacing[0], "x".join(map(str, grid.shape)), len(steps) - len(todo),
+             vtkdir)
+    t0 = time.perf_counter()
+    if todo:
+        parts, cont, walls, wlog = _globs(rundir)
+        index = {s: k for k, s in todo}
+        frames = io.iter_frames(parts, cont, walls, dt=DT, steps=list(index), wall_log=setup["wall_log"])
+        with writer:
+            for frame in tqdm(frames, total=len(todo), unit="frame", disable=quiet,
+                              desc="coarse graining"):
+                f = coarse_grain(frame, grid, kernel, reference=first, fields=list(WRITE_FIELDS))
+                writer.write(index[frame.step], frame.time, grid, f, f.meta)
+    else:
+        writer.close()
+    dt = time.perf_counter() - t0
+    log.info("coarse graining: %d frames in %.1f s; series %s", len(todo), dt, writer.pvd_path)
+    return writer, dt
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. analysis
+# ---------------------------------------------------------------------------------------------
+def _particles(frame):
+    return {"positions": frame.positions.copy(), "radii": frame.radii.copy(), "ids": frame.ids.copy()}
+
+
+def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, quiet=False,
+                figures=True):
+    from cg import io
+
+    from . import analysis, plots, report
+    from . import references as ref
+
+    wl = setup["wall_log"]
+    first = setup["first"]
+    d = setup["d"]
+    ctx = analysis.Context(spec=spec, size=size, wall_log=wl, total_mass=float(first.masses.sum()),
+                           mean_diameter=d, mean_radius=d / 2, width=setup["kernel"].width,
+                           grid=setup["grid"], gravity=9.81 if spec.kind == "gravity" else 0.0)
+    shear_txt = rundir / "post" / "shear.txt"
+    if spec.kind == "shear":
+        if not shear_txt.is_file():
+            raise PipelineError(f"{shear_txt} is missing (rotation angle log of in.shear)")
+        ctx.shear_log = io.read_wall_log(shear_txt)
+    ctx.first_particles = _particles(first)
+    parts, cont, walls, _ = _globs(rundir)
+    last = next(io.iter_frames(parts, dt=DT, steps=[setup["steps"][-1]]))
+    ctx.last_particles = _particles(last)
+
+    ke = thermo_kinetic_energy(rundir / "screen.txt")
+    times = np.array([t for _, t in writer.frames()])
+    sel = _select_times(spec, ctx, times)
+    t0 = time.perf_counter()
+    series = analysis.load_series(writer, ctx, sel["all"])
+    metrics, info, plot = analysis.analyse(ctx, series)
+    timings["analysis_s"] = round(time.perf_counter() - t0, 2)
+    t0 = time.perf_counter()
+    figs = plots.make_figures(spec, ctx, series, plot, info, sel, resdir / "figures") if figures else {}
+    timings["plots_s"] = round(time.perf_counter() - t0, 2)
+    run_info = {
+        "test": spec.name, "title": spec.title, "size": size, "engine": "liggghts",
+        "rundir": str(rundir), "resultsdir": str(resdir), "vtk_series": str(writer.pvd_path),
+        "n_frames": int(len(times)), "n_particles": int(first.n_particles),
+        "total_mass_kg": ctx.total_mass, "mean_diameter_m": d, "mean_radius_m": d / 2,
+        "kernel_width_m": ctx.width, "kernel_width_d": setup["width_d"],
+        "voxel_m": setup["grid"].spacing[0], "grid_shape": list(setup["grid"].shape),
+        "box_initial_m": ref.box_lengths(wl)[0].tolist(), "box_final_m": ref.box_lengths(wl)[-1].tolist(),
+        "t_end_s": float(np.asarray(wl["time"])[-1]), "simulation": sim_info, "timings": timings,
+        **info,
+    }
+    if ke is not None:
+        w = info.get("window") or [None, None]
+        m = np.ones(ke[0].shape, bool)
+        if w[0] is not None:
+            m = (ke[0] > w[0]) & (ke[0] <= w[1] + 1e-9)
+        if m.any():
+            kmax = float(ke[1][m].max())
+            run_info["kinetic_energy"] = {
+                "max_J": kmax, "mean_J": float(ke[1][m].mean()),
+                "v_rms_max_m_s": float(np.sqrt(2 * kmax / ctx.total_mass)),
+                "v_rms_mean_m_s": float(np.sqrt(2 * ke[1][m].mean() / ctx.total_mass)),
+                "window": w, "source": "LIGGGHTS thermo KinEng (screen.txt)"}
+    return report.write_outputs(spec, resdir, metrics, run_info, figs)
+
+
+def thermo_kinetic_energy(screen):
+    """(time, KinEng) arrays from the LIGGGHTS thermo output in screen.txt, or None."""
+    try:
+        lines = Path(screen).read_text(errors="replace").splitlines()
+    except OSError:
+        return None
+    t, ke, cols = [], [], None
+    for line in lines:
+        parts = line.split()
+        if parts[:2] == ["Step", "Time"]:
+            cols = parts
+            continue
+        if cols and parts and parts[0].isdigit() and len(parts) == len(cols):
+            try:
+                t.append(float(parts[cols.index("Time")]))
+                ke.append(float(parts[cols.index("KinEng")]))
+            except (ValueError, IndexError):
+                continue
+        elif cols and parts and not parts[0].isdigit():
+            cols = None if parts[0] not in ("Step",) else cols
+    if not t:
+        return None
+    return np.array(t), np.array(ke)
+
+
+def _select_times(spec, ctx, times):
+    """Frames whose xz slices are kept: maps (thesis Figs. 24, 28, 29, 33, 38, 43, 47, ...) and
+    profiles."""
+    from . import analysis
+    from . import references as ref
+
+    t1 = times[1] if len(times) > 1 else times[0]
+    t_end = times[-1]
+    if spec.kind in ("iso", "triax"):
+        ph = ref.motion_phases(ctx.wall_log, spec.moving_walls)
+        t_end = ph["t_stop"]
+        t_v = times[(times > ph["t_full"]) & (times < ph["t_first_stop"] - 1e-9)]
+        t_v = t_v[-1] if t_v.size else t_end
+        t_start = ph["t_start"]
+    elif spec.kind == "shear":
+        ph = analysis.shear_phases(ctx.shear_log)
+        t_end, t_v, t_start = ph["t_stop"], ph["t_stop"], ph["t_start"]
+    else:
+        t_v, t_start = t_end, times[0]
+    t_end = float(times[analysis.first_at_or_after(times, t_end)])
+    regular = list(np.linspace(t_start, t_end, 9)) if spec.kind != "gravity" else \
+        list(np.linspace(times[0], times[-1], 9))
+    out = {"t1": t1, "t_end": t_end, "t_v": t_v, "regular": regular}
+    out["all"] = [t1, t_end, t_v, *regular]
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="results", vars_=None,
+        width_d=None, force_sim=False, force_cg=False, quiet=False, timeout=None, figures=True):
+    if engine != "liggghts":
+        raise PipelineError(f"engine {engine!r}: not implemented yet (only 'liggghts')")
+    if name not in TESTS:
+        raise PipelineError(f"unknown test {name!r}; known: {', '.join(TESTS)}")
+    if size not in ("small", "full"):
+        raise PipelineError("--size must be small or full")
+    spec = TESTS[name]
+    runs, results = Path(runs).resolve(), Path(results).resolve()
+    rundir = runs / f"{name}_{size}"
+    resdir = results / (name if size == "full" else f"{name}-small")
+    samples = runs / "samples"
+    if size == "small" and int(np_) > 1:
+        log.info("size small: running LIGGGHTS on 1 rank (a few hundred particles: MPI only adds "
+                 "overhead)")
+        np_ = 1
+    t_all = time.perf_counter()
+    timings = {}
+    t0 = time.perf_counter()
+    sim_info = simulate(spec, size, np_, rundir, samples, vars_, force_sim, timeout)
+    timings["simulation_s"] = round(time.perf_counter() - t0, 1)
+    timings["simulation_wall_clock_s"] = sim_info.get("wall_clock_s")
+    setup = cg_setup(rundir, size, width_d)
+    writer, dt_cg = coarse_grain_series(rundir, resdir / "vtk", setup, sim_info.get("finished"),
+                                        force_cg, quiet)
+    timings["coarse_graining_s"] = round(dt_cg, 1)
+    out = analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, quiet, figures)
+    timings["total_s"] = round(time.perf_counter() - t_all, 1)
+    # rewrite with the final timings
+    out = analyse_total(resdir, timings)
+    log.info("done: %s (%.1f s); report %s", spec.title, timings["total_s"], resdir / "report.md")
+    return out
+
+
+def analyse_total(resdir, timings):
+    p = resdir / "metrics.json"
+    data = json.loads(p.read_text())
+    data["run"]["timings"] = timings
+    _write_json(p, data)
+    return data
+
+
+def make_parser():
+    ap = argparse.ArgumentParser(prog="python -m pipelines.run", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("test", choices=list(TESTS))
+    ap.add_argument("--size", default="full", choices=["small", "full"])
+    ap.add_argument("--engine", default="liggghts")
+    ap.add_argument("--np", type=int, default=2, help="MPI ranks for the simulation (full size)")
+    ap.add_argument("--runs", default="runs", help="simulation folder (runs/<test>_<size>)")
+    ap.add_argument("--results", default="results", help="results folder")
+    ap.add_argument("--vars", default=None,
+                    help='extra LIGGGHTS variables for run.sh, e.g. "-var DUMPEVERY 160"')
+    ap.add_argument("--width-d", type=float, default=None,
+                    help=f"kernel width R in mean diameters (default {WIDTH_D})")
+    ap.add_argument("--timeout", type=int, default=None, help="simulation time limit (s)")
+    ap.add_argument("--force-sim", action="store_true", help="rerun the simulation")
+    ap.add_argument("--force-cg", action="store_true", help="redo every CG frame")
+    ap.add_argument("--no-figures", action="store_true", help="metrics and report only")
+    ap.add_argument("-q", "--quiet", action="store_true", help="warnings only, no progress bars")
+    return ap
+
+
+def main(argv=None):
+    a = make_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING if a.quiet else logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        run(a.test, a.size, a.engine, a.np, a.runs, a.results, a.vars, a.width_d, a.force_sim,
+            a.force_cg, a.quiet, a.timeout, not a.no_figures)
+    except PipelineError as e:
+        print(f"pipelines.run: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

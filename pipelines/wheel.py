@@ -1,0 +1,904 @@
+"""Vehicle on soil (thesis §3.2, §4.3, A.3; Figs. 20–21, 51–53, 95–96), end to end.
+
+    python -m pipelines.wheel [--size small|full] [--np N] [--runs runs] [--results results]
+                              [--vars "-var NAME value ..."] [--width-d D] [--end-margin M]
+                              [--force-sim] [--force-bed] [--force-cg] [--no-figures] [-q]
+
+Steps (each skipped when its outputs are complete):
+
+1. simulation: ``sims/liggghts/run_wheel.sh wheel`` into ``<runs>/wheel_<size>/``; the soil
+   bed (in.soil_bed) is made first under ``<runs>/samples/soil_bed_<size>/`` if missing.
+   A marker ``pipeline_sim.json`` holds the settings; the step is skipped while it matches.
+2. coarse graining of every dump frame on two grids that follow the wheel (thesis Figs. 20–21):
+   an xz slab {nx, 3, nz} through y = 0 and a yz slab {3, ny, nz} through x = wheel centre,
+   both horizontally centred at the wheel centre of that frame (from ``post/wheel.txt``),
+   vertically fixed from the floor to the bed surface.  Gaussian kernel R = WIDTH_D · d
+   (d: mass-weighted mean diameter; the thesis' 1.5 d at full size), voxel R/2.  The
+   displacement (and strain) reference is step 0: the settled bed with the wheel at rest on
+   it, just before it is loaded.  VTK series ``<results>/wheel[-small]/vtk/{xz,yz}/cg.pvd``.
+3. time average over the frames where the wheel drives at full speed and its centre is at
+   least END_MARGIN from both bin ends (thesis §3.2: the beginning and end of the run are left
+   out), in the wheel's frame of reference (x' = x − x_wheel): ``vtk/{xz,yz}/cg_mean.vti``.
+4. analysis: σ_zz on the vertical under the wheel (yz plane, mean of the 4 voxels about y = 0,
+   as the thesis' Fig. 53) against the elastic half-space under a uniformly loaded circle,
+   σ_z = −p [1 − z³/(a² + z²)^{3/2}], p = F̄_z/A, a = √(A/π), z below the tyre–soil interface,
+   for A = {1.26, 1, 0.70, 0.43} × the measured contact area (the thesis' {0.29, 0.23, 0.16,
+   0.10} m² around its estimate 0.23 m²), in the interval from 4.8 r̄ below the interface to
+   3.7 r̄ above the floor (the thesis' boundary-free interval, r̄ the mean particle radius);
+   figures, ``metrics.json`` and ``report.md`` in ``<results>/wheel[-small]/``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+log = logging.getLogger("pipelines.wheel")
+ROOT = Path(__file__).resolve().parent.parent
+SIMDIR = ROOT / "sims" / "liggghts"
+RUN_WHEEL = SIMDIR / "run_wheel.sh"
+DT = 5e-5                                  # sims/liggghts/inc/soil_materials.in
+TYRE_MESH = 5                              # wall-contact mesh index of the tyre (in.wheel)
+SIM_MARKER = "pipeline_sim.json"
+WRITE_FIELDS = ("density", "velocity", "volume_fraction", "displacement", "stress", "pressure",
+                "strain", "strain_rate", "power_density")
+CG_FIELDS = ("density", "velocity", "volume_fraction", "displacement", "stress", "pressure",
+             "strain", "strain_rate", "power_density")
+# thesis Fig. 53: contact areas {A, B, C, D} = {0.29, 0.23, 0.16, 0.10} m2, estimate B
+THESIS_AREAS = {"A": 0.29, "B": 0.23, "C": 0.16, "D": 0.10}
+THESIS_B = 0.23
+# thesis §4.3: boundary-free interval from 4.8 r below the interface to 3.7 r above the floor
+MARGIN_TOP_R, MARGIN_BOTTOM_R = 4.8, 3.7
+# per size: kernel width in d; grid half-length in x (in tyre radii); end margin (m)
+SIZES = {
+    "full": {"width_d": 1.5, "xhalf_rw": 1.6, "end_margin": 0.75},
+    "small": {"width_d": 1.0, "xhalf_rw": 1.6, "end_margin": 0.12},
+}
+
+
+class PipelineError(RuntimeError):
+    pass
+
+
+# ------------------------------------------------------------------------------------------
+# small helpers
+# ------------------------------------------------------------------------------------------
+def _jdefault(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def _clean(o):
+    """NaN/inf -> None, recursively (strict JSON)."""
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _clean(o.tolist())
+    if isinstance(o, (float, np.floating)):
+        return float(o) if np.isfinite(o) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    return o
+
+
+def _write_json(path, obj):
+    from cg.vtk import atomic_path
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(json.dumps(_clean(obj), indent=2, default=_jdefault) + "\n")
+
+
+def read_size_vars(size, vars_=None):
+    """index variables of sims/liggghts/inc/wheel_size_<size>.in, overridden by ``vars_``."""
+    out = {}
+    for line in (SIMDIR / "inc" / f"wheel_size_{size}.in").read_text().splitlines():
+        t = line.split("#")[0].split()
+        if len(t) >= 4 and t[0] == "variable" and t[2] == "index":
+            out[t[1]] = t[3]
+    toks = shlex.split(vars_ or "")
+    for k in range(len(toks) - 2):
+        if toks[k] == "-var":
+            out[toks[k + 1]] = toks[k + 2]
+    return {k: (float(v) if _isnum(v) else v) for k, v in out.items()}
+
+
+def _isnum(v):
+    try:
+        float(v)
+        return True
+    except ValueError:
+        return False
+
+
+def read_include_vars(path):
+    """``variable NAME equal VALUE`` lines of a make_wheel.py include file."""
+    out = {}
+    for line in Path(path).read_text().splitlines():
+        t = line.split("#")[0].split()
+        if len(t) >= 4 and t[0] == "variable" and t[2] == "equal":
+            out[t[1]] = float(t[3])
+    return out
+
+
+def read_wheel_log(path):
+    from cg.io import read_wall_log
+    return read_wall_log(path)
+
+
+def tyre_centre_from_stl(path):
+    """Mean of the vertices of a tyre STL (= the axis point: the mesh has NLUG-fold symmetry
+    and both fan centres lie on the axis)."""
+    v = [list(map(float, s.split()[1:4])) for s in Path(path).read_text().splitlines()
+         if s.strip().startswith("vertex")]
+    return np.asarray(v).mean(axis=0)
+
+
+# ------------------------------------------------------------------------------------------
+# 1. simulation
+# ------------------------------------------------------------------------------------------
+def sim_settings(size, np_, vars_):
+    return {"size": size, "np": int(np_), "vars": vars_ or "",
+            "inputs": {p.name: p.stat().st_mtime_ns for p in
+                       [SIMDIR / "in.soil_bed", SIMDIR / "in.wheel", SIMDIR / "make_wheel.py",
+                        SIMDIR / "inc" / "soil_materials.in", SIMDIR / "inc" / f"wheel_size_{size}.in"]}}
+
+
+def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, force_bed=False,
+             timeout=None, quiet=False):
+    marker = rundir / SIM_MARKER
+    want = sim_settings(size, np_, vars_)
+    if not force and not force_bed and marker.is_file():
+        try:
+            have = json.loads(marker.read_text())
+        except ValueError:
+            have = {}
+        if have.get("settings") == want and (rundir / "post" / "wheel.txt").is_file():
+            log.info("simulation up to date in %s (delete %s to rerun)", rundir, marker)
+            return have
+    if shutil.which(os.environ.get("LIGGGHTS", "liggghts")) is None:
+        raise PipelineError("liggghts not found on PATH (Debian package 'liggghts'; `make deb`)")
+    if force_bed and beddir.exists():
+        shutil.rmtree(beddir)
+    if marker.exists():
+        marker.unlink()
+    cmd = ["bash", str(RUN_WHEEL), "wheel", f"SIZE={size}", f"NP={np_}", f"OUT={rundir}",
+           f"BED={beddir}"]
+    if vars_:
+        cmd.append(f"VARS={vars_}")
+    if timeout:
+        cmd.append(f"TIMEOUT={int(timeout)}")
+    env = dict(os.environ)
+    env.setdefault("PYTHON", sys.executable)
+    log.info("simulating: %s", " ".join(shlex.quote(c) for c in cmd))
+    t0 = time.time()
+    res = subprocess.run(cmd, env=env, capture_output=quiet, text=True)
+    if res.returncode != 0:
+        msg = (res.stderr or "")[-2000:] if quiet else ""
+        raise PipelineError(f"run_wheel.sh failed (rc {res.returncode}); see {rundir}/screen.txt\n{msg}")
+    info = {"settings": want, "wall_s": time.time() - t0,
+            "bed_runtime": _read(beddir / "runtime.txt"), "wheel_runtime": _read(rundir / "runtime.txt"),
+            "bed_dir": str(beddir)}
+    _write_json(marker, info)
+    return info
+
+
+def _read(p):
+    try:
+        return Path(p).read_text().strip()
+    except OSError:
+        return None
+
+
+def _seconds(runtime_txt):
+    try:
+        return float(runtime_txt.split()[0])
+    except (AttributeError, ValueError, IndexError):
+        return None
+
+
+# ------------------------------------------------------------------------------------------
+# 2.–3. coarse graining on the moving grids, time average
+# ------------------------------------------------------------------------------------------
+class Setup:
+    """Grids, kernel and the wheel track of one run."""
+
+    def __init__(self, rundir: Path, size, width_d=None, end_margin=None, vars_=None):
+        from cg.io import iter_frames, list_steps
+        from cg.kernel import Gaussian
+
+        self.rundir = Path(rundir)
+        post = self.rundir / "post"
+        self.globs = (str(post / "part.*.dump"), str(post / "contacts.*.dump"),
+                      str(post / "wallcontacts.*.dump"))
+        self.steps = sorted(list_steps(self.globs[0]))
+        if not self.steps or self.steps[0] != 0:
+            raise PipelineError(f"{post}: no particle dump at step 0 (the reference frame)")
+        self.v = read_size_vars(size, vars_)
+        self.geo = read_include_vars(self.rundir / "meshes" / "wheel.in")
+        self.size = size
+        cfg = SIZES[size]
+        self.width_d = float(width_d or cfg["width_d"])
+        self.end_margin = float(cfg["end_margin"] if end_margin is None else end_margin)
+        self.ref = next(iter_frames(self.globs[0], steps=[0], dt=DT))
+        self.d = float(self.ref.mean_diameter())
+        self.kernel = Gaussian(self.width_d * self.d)
+        R = self.kernel.width
+        self.L = R / 2
+        self.r_mean = float(self.ref.radii.mean())
+        g = self.geo
+        self.RW, self.WW, self.TREAD = float(self.v["RW"]), float(self.v["WW"]), float(self.v["TREAD"])
+        self.RIN = g["RIN"]
+        self.zsurf = g["ZSURF"]
+        self.x_lo, self.x_hi = g["wxlo"], g["wxhi"]
+        self.y_lo, self.y_hi = g["wylo"], g["wyhi"]
+        self.z_floor = g["wzlo"]
+        # wheel track: the log (every WHEELEVERY steps) plus the start at step 0
+        wl = read_wheel_log(post / "wheel.txt")
+        self.wlog = wl
+        st = np.concatenate([[0], wl["step"]]).astype(np.int64)
+        self.track = {"step": st,
+                      "x": np.concatenate([[g["X0"]], wl["x"]]),
+                      "z": np.concatenate([[g["Z0"]], wl["z"]])}
+        # grids: x half-length xhalf_rw * RW; y: the bin + R/2; z: floor - R/2 .. surface + R
+        L = self.L
+        nx = 2 * int(np.ceil(cfg["xhalf_rw"] * self.RW / L)) + 1            # odd: a column at x_w
+        ny = 2 * int(np.ceil((0.5 * (self.y_hi - self.y_lo) + 0.5 * R) / L))  # even: 4 about y = 0
+        z0, z1 = self.z_floor - 0.5 * R, self.zsurf + R
+        nz = int(np.ceil((z1 - z0) / L))
+        self.zc = z0 + 0.5 * nz * L
+        self.yc = 0.5 * (self.y_lo + self.y_hi)
+        from cg.grid import Grid
+        self.grid_xz0 = Grid((-0.5 * nx * L, self.yc - 1.5 * L, z0), L, (nx, 3, nz))
+        self.grid_yz0 = Grid((-1.5 * L, self.yc - 0.5 * ny * L, z0), L, (3, ny, nz))
+
+    def wheel_at(self, step):
+        k = np.searchsorted(self.track["step"], step)
+        if k >= len(self.track["step"]) or self.track["step"][k] != step:
+            raise PipelineError(f"post/wheel.txt has no row at step {step} (DUMPEVERY must be a "
+                                f"multiple of WHEELEVERY)")
+        return float(self.track["x"][k]), float(self.track["z"][k])
+
+    def grids(self, step):
+        xw, _ = self.wheel_at(step)
+        return (self.grid_xz0.moved(center=(xw, self.yc, self.zc)),
+                self.grid_yz0.moved(center=(xw, self.yc, self.zc)))
+
+    def in_window(self, step):
+        t = step * DT
+        xw, _ = self.wheel_at(step)
+        steady = t >= float(self.v["TLOAD"]) + float(self.v["TRAMP"])
+        return bool(steady and xw >= self.x_lo + self.end_margin and xw <= self.x_hi - self.end_margin)
+
+    def as_dict(self):
+        return {"kernel": self.kernel.as_dict(), "width_d": self.width_d, "mean_diameter_m": self.d,
+                "mean_radius_m": self.r_mean, "voxel_m": self.L, "end_margin_m": self.end_margin,
+                "grid_xz": {"shape": list(self.grid_xz0.shape), "x_rel_origin": self.grid_xz0.origin[0]},
+                "grid_yz": {"shape": list(self.grid_yz0.shape), "y_origin": self.grid_yz0.origin[1]},
+                "z_range_m": [self.grid_xz0.origin[2], self.grid_xz0.bounds[2, 1]],
+                "reference_step": 0}
+
+
+def tyre_contacts(frame):
+    """Contact points, forces (on the particles) and particle radii of the tyre contacts."""
+    if frame.wall_id is None:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+    m = frame.wall_id == TYRE_MESH
+    return frame.wall_point[m], frame.wall_force[m], frame.radii[frame.wall_particle[m]]
+
+
+def contact_patch(points, forces, radii):
+    """Projected (x, y) contact patch of the tyre and the interface height.
+
+    The patch is the convex hull of the contact points that carry vertical load, grown by the
+    mean radius r of the touching spheres (each contact loads a whole sphere): Steiner's
+    formula A = A_hull + perimeter · r + π r² (one contact: π r²; a row of contacts along a
+    lug: its length × 2r).  Length and width are the x and y extents + 2r.  The interface
+    height is the contact height weighted by the vertical load each contact carries."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    w = np.clip(-forces[:, 2], 0, None)           # the tyre is pushed up: particle pushed down
+    keep = w > 0
+    out = {"n": int(keep.sum()), "area": np.nan, "length": np.nan, "width": np.nan,
+           "z_interface": np.nan, "hull_area": np.nan}
+    if keep.sum() == 0:
+        return out
+    p = points[keep]
+    r = float(np.mean(radii[keep]))
+    a_h, per = 0.0, 0.0
+    if keep.sum() >= 3:
+        try:
+            h = ConvexHull(p[:, :2])
+            a_h, per = float(h.volume), float(h.area)
+        except QhullError:                        # collinear: a segment
+            per = 2.0 * float(np.max(np.ptp(p[:, :2], axis=0)))
+    elif keep.sum() == 2:
+        per = 2.0 * float(np.linalg.norm(p[1, :2] - p[0, :2]))
+    out.update(area=a_h + per * r + np.pi * r * r, hull_area=a_h,
+               length=float(np.ptp(p[:, 0])) + 2 * r, width=float(np.ptp(p[:, 1])) + 2 * r,
+               z_interface=float(np.sum(w[keep] * p[:, 2]) / np.sum(w[keep])))
+    return out
+
+
+def coarse_grain_run(setup: Setup, vtkdir: Path, force=False, quiet=False):
+    """Every frame on both moving grids -> VTK series; window mean; per-frame records."""
+    from cg.fields import coarse_grain
+    from cg.io import iter_frames
+    from cg.series import Mean
+    from cg.vtk import SeriesWriter, read_npz
+
+    t0 = time.time()
+    writers = {pl: SeriesWriter(vtkdir / pl, "cg", pvd_each_frame=False) for pl in ("xz", "yz")}
+    if force:
+        for pl, w in writers.items():
+            for f in (vtkdir / pl).glob("cg_*"):
+                f.unlink()
+            writers[pl] = SeriesWriter(vtkdir / pl, "cg", pvd_each_frame=False)
+    means = {"xz": Mean(), "yz": Mean()}
+    records, prof_frames = [], []
+    n_new = 0
+    try:
+        from tqdm import tqdm
+        bar = tqdm(total=len(setup.steps), unit="frame", disable=quiet, desc="CG wheel")
+    except ImportError:  # pragma: no cover
+        bar = None
+    for k, fr in enumerate(iter_frames(*setup.globs, dt=DT)):
+        step = int(fr.step)
+        gxz, gyz = setup.grids(step)
+        xw, zw = setup.wheel_at(step)
+        patch = contact_patch(*tyre_contacts(fr))
+        win = setup.in_window(step)
+        fs = {}
+        for pl, g in (("xz", gxz), ("yz", gyz)):
+            w = writers[pl]
+            if force or not w.done(k):
+                f = coarse_grain(fr, g, setup.kernel, reference=setup.ref, fields=list(CG_FIELDS))
+                sub = {n: f[n] for n in WRITE_FIELDS if n in f}
+                meta = dict(f.meta)
+                meta.update(wheel_center=[xw, 0.0, zw], plane=pl, moving_grid="centred at the wheel centre")
+                w.write(k, fr.time, g, sub, meta)
+                n_new += 1
+            else:
+                sub = read_npz(w.path(k, "npz"))[1]
+            fs[pl] = sub
+            if win:
+                means[pl].add(sub)
+        rec = {"index": k, "step": step, "time": float(fr.time), "x_wheel": xw, "z_wheel": zw,
+               "grid_xz_center_x": float(gxz.center[0]), "grid_yz_center_x": float(gyz.center[0]),
+               "in_window": win, **{f"patch_{a}": b for a, b in patch.items()}}
+        records.append(rec)
+        if win:
+            prof_frames.append(_profiles(setup, fs))
+        if bar is not None:
+            bar.update()
+    if bar is not None:
+        bar.close()
+    for w in writers.values():
+        w.close()
+    if not means["xz"].n:
+        raise PipelineError("no frame in the averaging window (wheel never steady and away from the ends)")
+    mean = {pl: means[pl].result() for pl in means}
+    return {"records": records, "mean": mean, "frames_in_window": means["xz"].n,
+            "profile_frames": prof_frames, "cg_seconds": time.time() - t0, "new_frames": n_new}
+
+
+def _profiles(setup: Setup, fs):
+    """σ_zz under the wheel: yz plane, 4 voxels about y = 0 (thesis Fig. 53), middle x layer;
+    xz plane, the column at the wheel centre, middle y layer."""
+    syz = fs["yz"]["stress"][1, :, :, 2, 2]
+    ny = syz.shape[0]
+    yz = np.nanmean(syz[ny // 2 - 2: ny // 2 + 2], axis=0)
+    sxz = fs["xz"]["stress"][:, 1, :, 2, 2]
+    xz = sxz[sxz.shape[0] // 2]
+    return {"yz": yz, "xz": xz}
+
+
+def write_means(setup: Setup, vtkdir: Path, mean, n):
+    """Window means on the wheel-relative grids (x' = x − x_wheel)."""
+    from cg.vtk import write_npz, write_vti
+
+    out = {}
+    for pl, g in (("xz", setup.grid_xz0), ("yz", setup.grid_yz0)):
+        meta = {"kind": "time average in the wheel frame (x' = x - x_wheel)", "frames": n,
+                **setup.kernel.as_dict(), "grid": g.as_dict(), "reference_step": 0}
+        write_vti(vtkdir / pl / "cg_mean.vti", g, mean[pl], meta)
+        write_npz(vtkdir / pl / "cg_mean.npz", g, mean[pl], meta)
+        out[pl] = str(vtkdir / pl / "cg_mean.vti")
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# 4. analysis
+# ------------------------------------------------------------------------------------------
+def halfspace_sigma_zz(depth, p, area):
+    """Elastic half-space, uniformly loaded circle of area A, on its axis, tension positive:
+    σ_z = −p [1 − z³/(a² + z²)^{3/2}], a = √(A/π), depth z ≥ 0."""
+    a2 = area / np.pi
+    z = np.asarray(depth, float)
+    return -p * (1.0 - z**3 / (a2 + z**2) ** 1.5)
+
+
+def analyse(setup: Setup, cg):
+    rec = cg["records"]
+    win = [r for r in rec if r["in_window"]]
+    wl = setup.wlog
+    steps_w = np.array([r["step"] for r in win])
+    t_lo, t_hi = steps_w.min() * DT, steps_w.max() * DT
+    m_log = (wl["time"] >= t_lo) & (wl["time"] <= t_hi)
+    load_target = 3600.0 * 9.81 / 4 * (setup.RW / 0.75) ** 2
+    if "VMASS" in setup.v or "NWHEELS" in setup.v:   # pragma: no cover - overrides
+        load_target = float(setup.v.get("VMASS", 3600)) * 9.81 / float(setup.v.get("NWHEELS", 4)) \
+            * (setup.RW / 0.75) ** 2
+    Fz = float(np.mean(wl["Fz"][m_log]))
+    wheel = {
+        "load_target_N": load_target, "scale": setup.RW / 0.75,
+        "Fz_mean_N": Fz, "Fz_sd_N": float(np.std(wl["Fz"][m_log])),
+        "Fx_mean_N": float(np.mean(wl["Fx"][m_log])), "Ty_mean_Nm": float(np.mean(wl["Ty"][m_log])),
+        "sinkage_mean_m": float(np.mean(wl["sinkage"][m_log])),
+        "sinkage_end_m": float(wl["sinkage"][-1]),
+        "speed_m_s": float(setup.v["V"]), "slip": float(setup.v["SLIP"]),
+        "window_time_s": [t_lo, t_hi], "window_x_m": [win[0]["x_wheel"], win[-1]["x_wheel"]],
+        "frames_in_window": len(win),
+    }
+    wheel["traction_ratio"] = wheel["Fx_mean_N"] / Fz
+    areas = np.array([r["patch_area"] for r in win], float)
+    zint = np.array([r["patch_z_interface"] for r in win], float)
+    A = float(np.nanmean(areas))
+    z_int = float(np.nanmean(zint))
+    patch = {"area_m2": A, "area_sd_m2": float(np.nanstd(areas)),
+             "length_m": float(np.nanmean([r["patch_length"] for r in win])),
+             "width_m": float(np.nanmean([r["patch_width"] for r in win])),
+             "n_contacts": float(np.mean([r["patch_n"] for r in win])),
+             "z_interface_m": z_int,
+             "z_tips_m": float(np.mean([r["z_wheel"] for r in win])) - setup.RW,
+             "area_at_thesis_scale_m2": A / (setup.RW / 0.75) ** 2, "thesis_estimate_B_m2": THESIS_B}
+    # centring of the moving grids
+    dx = np.array([[r["grid_xz_center_x"] - r["x_wheel"], r["grid_yz_center_x"] - r["x_wheel"]] for r in rec])
+    centring = {"max_abs_dx_m": float(np.max(np.abs(dx))), "frames": len(rec)}
+
+    # σ_zz profile under the wheel
+    z = setup.grid_xz0.axis(2)
+    prof_yz = np.nanmean([p["yz"] for p in cg["profile_frames"]], axis=0)
+    prof_yz_sd = np.nanstd([p["yz"] for p in cg["profile_frames"]], axis=0)
+    prof_xz = np.nanmean([p["xz"] for p in cg["profile_frames"]], axis=0)
+    # bed stress before the wheel (reference frame 0, same grid columns, far from the wheel):
+    # the stress increment of the wheel is sigma - sigma_0
+    prof0 = cg.get("profile_ref")
+    depth = z_int - z
+    lo = setup.z_floor + MARGIN_BOTTOM_R * setup.r_mean
+    hi = z_int - MARGIN_TOP_R * setup.r_mean
+    inter = (z >= lo) & (z <= hi) & np.isfinite(prof_yz)
+    p_mean = Fz / A
+    factors = {k: v / THESIS_B for k, v in THESIS_AREAS.items()}
+    comps = {}
+    for lab, f in factors.items():
+        Ak = f * A
+        ana = halfspace_sigma_zz(depth, Fz / Ak, Ak)
+        comps[lab] = _agreement(prof_yz, ana, inter, Fz / Ak, Ak, f)
+        if prof0 is not None:
+            comps[lab]["increment"] = _agreement(prof_yz - prof0, ana, inter, Fz / Ak, Ak, f)
+    best = _best_area(prof_yz, depth, inter, Fz, A)
+    checks = _checks(prof_yz, z, inter, depth)
+    halfspace = {
+        "p_Pa": p_mean, "a_m": float(np.sqrt(A / np.pi)), "interval_z_m": [lo, hi],
+        "interval_depth_m": [z_int - hi, z_int - lo],
+        "interval_depth_over_a": [(z_int - hi) / np.sqrt(A / np.pi), (z_int - lo) / np.sqrt(A / np.pi)],
+        "n_points": int(inter.sum()), "areas": comps, "best_fit": best,
+        "profile": {"z_m": z, "depth_m": depth, "sigma_zz_yz_Pa": prof_yz, "sigma_zz_yz_sd_Pa": prof_yz_sd,
+                    "sigma_zz_xz_Pa": prof_xz, "sigma_zz_bed_before_Pa": prof0,
+                    "in_interval": inter},
+    }
+    return {"wheel": wheel, "patch": patch, "centring": centring, "halfspace": halfspace, "checks": checks}
+
+
+def _agreement(cg_prof, ana, m, p, area, factor):
+    d = cg_prof[m] - ana[m]
+    rel = np.abs(d) / np.abs(ana[m])
+    return {"area_m2": area, "factor": factor, "p_Pa": p,
+            "mean_rel_error": float(np.mean(rel)) if m.any() else np.nan,
+            "max_rel_error": float(np.max(rel)) if m.any() else np.nan,
+            "rms_error_over_p": float(np.sqrt(np.mean(d**2)) / p) if m.any() else np.nan,
+            "mean_bias_over_p": float(np.mean(d) / p) if m.any() else np.nan}
+
+
+def _best_area(cg_prof, depth, m, Fz, A):
+    if not m.any():
+        return {}
+    fs = np.geomspace(0.1, 10.0, 401)
+    err = [np.sqrt(np.mean((cg_prof[m] - halfspace_sigma_zz(depth[m], Fz / (f * A), f * A)) ** 2)) for f in fs]
+    k = int(np.argmin(err))
+    f = fs[k]
+    ana = halfspace_sigma_zz(depth, Fz / (f * A), f * A)
+    return {"factor": float(f), **_agreement(cg_prof, ana, m, Fz / (f * A), f * A, f)}
+
+
+def _checks(prof, z, inter, depth):
+    """σ_zz under the wheel compressive and decaying with depth in the interval."""
+    s = prof[inter]
+    dep = depth[inter]
+    out = {"compressive": bool(s.size > 0 and np.all(s < 0))}
+    if s.size >= 2:
+        order = np.argsort(dep)
+        mag = -s[order]
+        # rank correlation of |σ_zz| with depth (negative = decays), and top vs bottom
+        rd = np.argsort(np.argsort(dep[order]))
+        rm = np.argsort(np.argsort(mag))
+        rho = float(np.corrcoef(rd, rm)[0, 1]) if mag.size > 2 else float(np.sign(mag[-1] - mag[0]))
+        out.update(spearman_depth_vs_magnitude=rho, top_Pa=float(-mag[0]), bottom_Pa=float(-mag[-1]),
+                   decays=bool(mag[0] > mag[-1] and rho < 0))
+    else:
+        out.update(decays=False)
+    return out
+
+
+def reference_profile(setup: Setup, cg):
+    """σ_zz of the bed before the wheel (step 0) on the same yz grid columns, averaged over the
+    window's wheel positions (the bed's own, mostly gravitational, stress at that depth)."""
+    from cg.fields import coarse_grain
+    from cg.io import iter_frames
+
+    fr0 = next(iter_frames(*setup.globs, steps=[0], dt=DT))
+    profs = []
+    xs = [r["x_wheel"] for r in cg["records"] if r["in_window"]]
+    for xw in np.linspace(min(xs), max(xs), 5):
+        g = setup.grid_yz0.moved(center=(xw, setup.yc, setup.zc))
+        f = coarse_grain(fr0, g, setup.kernel, fields=["stress"])
+        s = f["stress"][1, :, :, 2, 2]
+        ny = s.shape[0]
+        profs.append(np.nanmean(s[ny // 2 - 2: ny // 2 + 2], axis=0))
+    return np.mean(profs, axis=0)
+
+
+# ------------------------------------------------------------------------------------------
+# figures
+# ------------------------------------------------------------------------------------------
+def make_figures(setup: Setup, cg, res, figdir: Path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle, Wedge
+
+    from cg.vtk import atomic_path
+
+    figdir.mkdir(parents=True, exist_ok=True)
+    mean = cg["mean"]
+    win = [r for r in cg["records"] if r["in_window"]]
+    zc_w = float(np.mean([r["z_wheel"] for r in win]))
+    figs = []
+
+    def save(fig, name):
+        p = figdir / name
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+        plt.close(fig)
+        figs.append(str(p))
+
+    def tyre_overlay(ax, plane):
+        if plane == "xz":
+            ax.add_patch(Wedge((0, zc_w), setup.RW, 0, 360, width=setup.TREAD, color="tab:green", alpha=0.3, lw=0))
+            ax.add_patch(Wedge((0, zc_w), setup.RIN, 0, 360, width=0.25 * setup.RIN, color="gold", alpha=0.3, lw=0))
+        else:
+            h = setup.WW / 2
+            ax.add_patch(Rectangle((-h, zc_w - setup.RW), setup.WW, setup.TREAD, color="tab:green", alpha=0.3, lw=0))
+            ax.add_patch(Rectangle((-h, zc_w - setup.RIN), setup.WW, 0.25 * setup.RIN, color="gold", alpha=0.3, lw=0))
+
+    def coords(plane):
+        g = setup.grid_xz0 if plane == "xz" else setup.grid_yz0
+        h = g.axis(0) if plane == "xz" else g.axis(1)
+        return g, h, g.axis(2)
+
+    def mid(plane, a):
+        return a[:, 1] if plane == "xz" else a[1]
+
+    def panel(ax, plane, a, title, unit, signed=False, rho=None, vec=None):
+        g, h, z = coords(plane)
+        a = np.array(a, float)
+        if rho is not None:
+            a[~(rho > 0.3 * np.nanmax(rho))] = np.nan
+        fin = a[np.isfinite(a)]
+        if fin.size == 0:
+            ax.set_title(title + " (no data)", fontsize=8)
+            return
+        if signed:
+            v = np.percentile(np.abs(fin), 98) or 1.0
+            vmin, vmax = -v, v
+        else:
+            vmin, vmax = np.percentile(fin, 2), np.percentile(fin, 98)
+            if vmin == vmax:
+                vmin, vmax = vmin - 1, vmax + 1
+        cmap = plt.get_cmap("RdBu_r" if signed else "viridis").with_extremes(bad="white")
+        H, Z = np.meshgrid(h, z, indexing="ij")
+        im = ax.pcolormesh(H, Z, np.ma.masked_invalid(a), cmap=cmap, vmin=vmin, vmax=vmax, shading="gouraud")
+        try:
+            levels = np.linspace(vmin, vmax, 9)[1:-1]
+            cs = ax.contour(H, Z, np.ma.masked_invalid(a), levels=levels, colors="k", linewidths=0.5)
+            ax.clabel(cs, fontsize=5, fmt="%.3g")
+        except (ValueError, TypeError):
+            pass
+        if vec is not None:
+            u, w = vec
+            s = max(1, len(h) // 25)
+            ok = np.isfinite(a)
+            ax.quiver(H[::s, ::s][ok[::s, ::s]], Z[::s, ::s][ok[::s, ::s]], u[::s, ::s][ok[::s, ::s]],
+                      w[::s, ::s][ok[::s, ::s]], color="k", width=0.004)
+        tyre_overlay(ax, plane)
+        ax.axhline(setup.zsurf, color="0.5", lw=0.5, ls=":")
+        ax.set_xlim(h[0], h[-1])
+        ax.set_ylim(z[0], z[-1])
+        ax.set_aspect("equal")
+        ax.set_title(title, fontsize=8)
+        ax.set_xlabel(("x − x_wheel" if plane == "xz" else "y") + " (m)", fontsize=7)
+        ax.set_ylabel("z (m)", fontsize=7)
+        ax.tick_params(labelsize=6)
+        cb = ax.figure.colorbar(im, ax=ax, shrink=0.8)
+        cb.ax.tick_params(labelsize=6)
+        cb.set_label(unit, fontsize=6)
+
+    for plane in ("xz", "yz"):
+        M = mean[plane]
+        rho = mid(plane, M["density"])
+        S = mid(plane, M["stress"])
+        E = mid(plane, M["strain"])
+        U = mid(plane, M["displacement"])
+        h_i = 0 if plane == "xz" else 1
+        hc = "x" if plane == "xz" else "y"
+        panels = [
+            ("ρ", rho, "kg/m³", False, None),
+            (f"u (|u|, vectors u_{hc}, u_z)", np.linalg.norm(U, axis=-1), "m", False, (U[..., h_i], U[..., 2])),
+            (f"σ_{hc}{hc}", S[..., h_i, h_i], "Pa", True, None),
+            ("σ_zz", S[..., 2, 2], "Pa", True, None),
+            (f"σ_{hc}z", S[..., h_i, 2], "Pa", True, None),
+            ("P", mid(plane, M["pressure"]), "Pa", True, None),
+            ("tr ε", np.trace(E, axis1=-2, axis2=-1), "–", True, None),
+            ("ε_zz", E[..., 2, 2], "–", True, None),
+            (f"ε_{hc}z", E[..., h_i, 2], "–", True, None),
+            ("S = σ:ε̇", mid(plane, M["power_density"]), "W/m³", True, None),
+        ]
+        fig, axs = plt.subplots(4, 3, figsize=(12, 11) if plane == "xz" else (12, 10), layout="constrained")
+        for ax in axs.flat[len(panels):]:
+            ax.axis("off")
+        for ax, (t, a, u, sg, vec) in zip(axs.flat, panels):
+            panel(ax, plane, a, t, u, signed=sg, rho=rho, vec=vec)
+        fig.suptitle(f"Vehicle on soil, time average over {cg['frames_in_window']} frames, {plane}-plane "
+                     f"({'y = 0' if plane == 'xz' else 'x = wheel centre'}); cf. thesis Fig. "
+                     f"{'51' if plane == 'xz' else '52'}", fontsize=9)
+        save(fig, f"wheel_{plane}_fields.png")
+        # Figs. 95-96: density with displacement vectors, magnified
+        fig, ax = plt.subplots(figsize=(8, 4.5), layout="constrained")
+        panel(ax, plane, rho, f"ρ and displacement u ({plane}-plane); cf. thesis Fig. {'95' if plane == 'xz' else '96'}",
+              "kg/m³", rho=rho, vec=(U[..., h_i], U[..., 2]))
+        save(fig, f"wheel_{plane}_rho_u.png")
+
+    # Fig. 53: σ_zz under the wheel vs the half-space solution
+    hs = res["halfspace"]
+    pr = hs["profile"]
+    z, depth, inter = np.asarray(pr["z_m"]), np.asarray(pr["depth_m"]), np.asarray(pr["in_interval"])
+    fig, ax = plt.subplots(figsize=(6.5, 5), layout="constrained")
+    sy, sd = np.asarray(pr["sigma_zz_yz_Pa"]), np.asarray(pr["sigma_zz_yz_sd_Pa"])
+    ax.errorbar(sy / 1e3, z, xerr=sd / 1e3, fmt="o", ms=3, color="k", label="σ_zz,CG (yz plane, 4 voxels about y = 0)")
+    ax.plot(np.asarray(pr["sigma_zz_xz_Pa"]) / 1e3, z, "s", ms=3, mfc="none", color="0.4", label="σ_zz,CG (xz plane, x = x_wheel)")
+    if pr.get("sigma_zz_bed_before_Pa") is not None:
+        ax.plot(np.asarray(pr["sigma_zz_bed_before_Pa"]) / 1e3, z, ":", color="0.5", label="bed before the wheel (step 0)")
+    zz = np.linspace(0, depth.max(), 200)
+    for (lab, c), col in zip(hs["areas"].items(), ("tab:red", "tab:blue", "tab:green", "tab:purple")):
+        ax.plot(halfspace_sigma_zz(zz, c["p_Pa"], c["area_m2"]) / 1e3, res["patch"]["z_interface_m"] - zz,
+                color=col, label=f"σ_zz,ana {lab}: A = {c['area_m2']:.3g} m² ({c['factor']:.2f} A_meas)")
+    lo, hi = hs["interval_z_m"]
+    ax.axhline(lo, color="tab:blue", lw=0.8, ls="--")
+    ax.axhline(hi, color="tab:blue", lw=0.8, ls="--")
+    ax.plot([0], [hi], "o", color="tab:blue", mfc="none")
+    ax.plot([0], [lo], "s", color="tab:blue", mfc="none")
+    ax.axhline(res["patch"]["z_interface_m"], color="tab:green", lw=0.8, label="tyre–soil interface")
+    ax.axhline(setup.z_floor, color="k", lw=0.8)
+    ax.set_xlabel("σ_zz (kPa, tension positive)")
+    ax.set_ylabel("z (m)")
+    ax.set_ylim(setup.z_floor - 0.02, res["patch"]["z_interface_m"] + 0.05)
+    smax = np.nanmax(np.abs(sy))
+    ana_top = max(abs(halfspace_sigma_zz(res["patch"]["z_interface_m"] - hi, c["p_Pa"], c["area_m2"]))
+                  for c in hs["areas"].values())
+    ax.set_xlim(-1.3 * max(smax, ana_top) / 1e3, 0.1 * smax / 1e3)
+    ax.legend(fontsize=6, loc="lower left")
+    ax.set_title("σ_zz under the wheel vs elastic half-space (cf. thesis Fig. 53); "
+                 "dashed: boundary-free interval", fontsize=8)
+    save(fig, "wheel_sigma_zz_halfspace.png")
+
+    # wheel time series
+    wl = setup.wlog
+    t = wl["time"]
+    fig, axs = plt.subplots(5, 1, figsize=(7, 9), sharex=True, layout="constrained")
+    tw = res["wheel"]["window_time_s"]
+    for ax, (name, lab) in zip(axs, (("x", "x (m)"), ("sinkage", "sinkage (m)"), ("Fz", "F_z (N)"),
+                                     ("Fx", "F_x (N)"), ("Ty", "T_y (N m)"))):
+        ax.plot(t, wl[name], lw=0.6)
+        if name == "Fz":
+            ax.plot(t, wl["Fz_avg"], lw=0.8, color="k", label=f"average over FZWIN steps")
+            ax.axhline(res["wheel"]["load_target_N"], color="tab:red", ls="--", label="target load")
+            ax.legend(fontsize=6)
+        ax.axvspan(tw[0], tw[1], color="0.9")
+        ax.set_ylabel(lab, fontsize=8)
+    axs[-1].set_xlabel("t (s)")
+    fig.suptitle("Wheel: position, sinkage, force and torque from the soil (shaded: averaging window)", fontsize=9)
+    save(fig, "wheel_timeseries.png")
+    return figs
+
+
+# ------------------------------------------------------------------------------------------
+# report
+# ------------------------------------------------------------------------------------------
+def render_report(data):
+    r, m = data["run"], data["metrics"]
+    w, pa, hs, ch = m["wheel"], m["patch"], m["halfspace"], m["checks"]
+    cgs = data["cg"]
+    L = [f"# Vehicle on soil (thesis §3.2, §4.3) — {r['size']} size", "",
+         "Engine: LIGGGHTS-PUBLIC 3.8.0 (the thesis used AGX Dynamics). Scripts: "
+         "`sims/liggghts/in.soil_bed`, `in.wheel`, `make_wheel.py`, `run_wheel.sh` "
+         "(Table 3 mapping in the header of `in.soil_bed`).", "", "## Setup", "", "| | |", "|---|---|"]
+    L.append(f"| soil bed | {r['n_particles']} spheres, {r['bed_mass_kg']:.4g} kg; bin {r['bin_m'][0]:.3g} × "
+             f"{r['bin_m'][1]:.3g} m, surface at z = {r['z_surface_m']:.4g} m (packing fraction {r['packing_fraction']:.3f}); "
+             f"pre-stressed to {r['pbed_Pa']:.3g} Pa, unloaded, settled under gravity |")
+    L.append(f"| tyre | R = {r['RW']:.4g} m (scale {w['scale']:.3g} of the thesis' 0.75 m), width {r['WW']:.4g} m, "
+             f"{r['NLUG']} lugs of {r['TREAD']:.3g} m, friction 0.6 |")
+    L.append(f"| load | target {w['load_target_N']:.4g} N (3600 kg / 4 wheels × scale²); mean F_z in window "
+             f"{w['Fz_mean_N']:.4g} ± {w['Fz_sd_N']:.3g} N |")
+    L.append(f"| drive | V = {w['speed_m_s']} m/s, slip {w['slip']}; mean traction F_x = {w['Fx_mean_N']:.4g} N "
+             f"(F_x/F_z = {w['traction_ratio']:.3f}), torque T_y = {w['Ty_mean_Nm']:.4g} N m |")
+    L.append(f"| sinkage (lug tips below the initial surface) | {w['sinkage_mean_m'] * 1e3:.3g} mm in the window, "
+             f"{w['sinkage_end_m'] * 1e3:.3g} mm at the end |")
+    L.append(f"| contact patch | {pa['area_m2']:.4g} ± {pa['area_sd_m2']:.2g} m² (convex hull of the tyre contacts, "
+             f"{pa['n_contacts']:.0f} contacts, {pa['length_m']:.3g} × {pa['width_m']:.3g} m); "
+             f"at thesis scale {pa['area_at_thesis_scale_m2']:.3g} m² (thesis estimate B = 0.23 m²) |")
+    L.append(f"| CG | Gaussian R = {cgs['width_d']} d = {cgs['kernel']['width']:.4g} m (d = {cgs['mean_diameter_m']:.4g} m), "
+             f"voxel {cgs['voxel_m']:.4g} m; xz grid {cgs['grid_xz']['shape']}, yz grid {cgs['grid_yz']['shape']}, "
+             f"horizontally centred on the wheel every frame (max offset {m['centring']['max_abs_dx_m']:.2g} m); "
+             f"displacement reference = step 0 (settled bed, wheel at rest) |")
+    L.append(f"| averaging | {w['frames_in_window']} frames, t = {w['window_time_s'][0]:.3f}–{w['window_time_s'][1]:.3f} s, "
+             f"wheel at x = {w['window_x_m'][0]:.3f}–{w['window_x_m'][1]:.3f} m (≥ {cgs['end_margin_m']} m from the bin ends, at full speed) |")
+    L.append(f"| run time | bed {r['bed_runtime']}; wheel {r['wheel_runtime']}; CG {r['cg_seconds']:.1f} s |")
+    L += ["", "## σ_zz under the wheel vs the elastic half-space (Fig. 53)", "",
+          f"p = F̄_z / A, depth from the tyre–soil interface z = {pa['z_interface_m']:.4g} m (load-weighted mean "
+          f"contact height); boundary-free interval z = {hs['interval_z_m'][0]:.3g}–{hs['interval_z_m'][1]:.3g} m "
+          f"(depth {hs['interval_depth_m'][0]:.3g}–{hs['interval_depth_m'][1]:.3g} m = "
+          f"{hs['interval_depth_over_a'][0]:.2f}–{hs['interval_depth_over_a'][1]:.2f} a), {hs['n_points']} voxels.", "",
+          "| area | A (m²) | p (kPa) | mean rel. error | max rel. error | RMS error / p | mean bias / p |",
+          "|---|---|---|---|---|---|---|"]
+    for lab, c in hs["areas"].items():
+        L.append(f"| {lab} ({c['factor']:.2f} A_meas) | {c['area_m2']:.4g} | {c['p_Pa'] / 1e3:.3g} | "
+                 f"{_pct(c['mean_rel_error'])} | {_pct(c['max_rel_error'])} | {_pct(c['rms_error_over_p'])} | "
+                 f"{_pct(c['mean_bias_over_p'])} |")
+    b = hs["best_fit"]
+    if b:
+        L.append(f"| best fit ({b['factor']:.2f} A_meas) | {b['area_m2']:.4g} | {b['p_Pa'] / 1e3:.3g} | "
+                 f"{_pct(b['mean_rel_error'])} | {_pct(b['max_rel_error'])} | {_pct(b['rms_error_over_p'])} | "
+                 f"{_pct(b['mean_bias_over_p'])} |")
+    inc = hs["areas"].get("B", {}).get("increment")
+    if inc:
+        L += ["", f"With the bed's own stress before the wheel (step 0, mostly gravity) subtracted, area B: mean "
+                  f"relative error {_pct(inc['mean_rel_error'])}, RMS / p {_pct(inc['rms_error_over_p'])}."]
+    L += ["", "## Checks", "",
+          f"- moving grids centred on the wheel: max |x_grid − x_wheel| = {m['centring']['max_abs_dx_m']:.2g} m over "
+          f"{m['centring']['frames']} frames",
+          f"- σ_zz under the wheel compressive in the interval: {ch['compressive']}; decays with depth: "
+          f"{ch.get('decays')} (from {ch.get('top_Pa', float('nan')) / 1e3:.3g} kPa to "
+          f"{ch.get('bottom_Pa', float('nan')) / 1e3:.3g} kPa, rank correlation of |σ_zz| with depth "
+          f"{ch.get('spearman_depth_vs_magnitude', float('nan')):.2f})", "",
+          "## Figures", ""]
+    for f in data["figures"]:
+        L.append(f"- `{Path(f).name}`")
+    L += ["", "VTK: `vtk/xz/cg.pvd`, `vtk/yz/cg.pvd` (every frame, moving grids; field data `wheel_center`), "
+              "`vtk/{xz,yz}/cg_mean.vti` (window mean in wheel coordinates x' = x − x_wheel).", "",
+          "## Caveats", "",
+          "- The tyre is scaled (particles are not): R, width and load scale with s, s² keeps the thesis' mean "
+          "contact pressure; the tread keeps its 5 cm at full size (1.4 mean particle diameters).",
+          "- AGX's cohesion (an adhesive force with an adhesive overlap) has no LIGGGHTS equivalent: sjkr is "
+          "matched on the 20 N pull-off force, so the cohesive overlap is 0.76 mm, not 0.01 mm (in.soil_bed).",
+          "- The load is controlled at script level (no free-body mesh in LIGGGHTS 3.8): F_z fluctuates about "
+          "the target; the analytic p uses the measured mean F_z.",
+          "- The half-space solution is for a static uniformly loaded circle on an infinitely deep elastic "
+          "solid; the bed is elasto-plastic, finite (rigid floor), and the patch is a moving, lugged rectangle."]
+    if r["size"] == "small":
+        L.append("- Small size: a smoke test (a few hundred spheres, bed ~4 d deep, R = 1 d); its numbers are "
+                 "not meaningful.")
+    return "\n".join(L) + "\n"
+
+
+def _pct(v):
+    return "—" if v is None or not np.isfinite(v) else f"{100 * v:.1f} %"
+
+
+# ------------------------------------------------------------------------------------------
+# driver
+# ------------------------------------------------------------------------------------------
+def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=None,
+        end_margin=None, force_sim=False, force_bed=False, force_cg=False, figures=True,
+        quiet=False, timeout=None):
+    runs, results = Path(runs).resolve(), Path(results).resolve()
+    rundir = runs / f"wheel_{size}"
+    beddir = runs / "samples" / f"soil_bed_{size}"
+    resdir = results / ("wheel" if size == "full" else f"wheel-{size}")
+    sim = simulate(size, np_, rundir, beddir, vars_=vars_, force=force_sim, force_bed=force_bed,
+                   timeout=timeout, quiet=quiet)
+    setup = Setup(rundir, size, width_d=width_d, end_margin=end_margin, vars_=vars_)
+    vtkdir = resdir / "vtk"
+    cg = coarse_grain_run(setup, vtkdir, force=force_cg, quiet=quiet)
+    cg["profile_ref"] = reference_profile(setup, cg)
+    means = write_means(setup, vtkdir, cg["mean"], cg["frames_in_window"])
+    res = analyse(setup, cg)
+    figs = make_figures(setup, cg, res, resdir) if figures else []
+    ref = setup.ref
+    area = (setup.x_hi - setup.x_lo) * (setup.y_hi - setup.y_lo)
+    vol_p = float(np.sum(4.0 / 3.0 * np.pi * ref.radii**3))
+    run_info = {
+        "size": size, "np": np_, "rundir": str(rundir), "beddir": str(beddir),
+        "n_particles": int(len(ref.radii)), "bed_mass_kg": float(ref.masses.sum()),
+        "bin_m": [setup.x_hi - setup.x_lo, setup.y_hi - setup.y_lo], "z_surface_m": setup.zsurf,
+        "packing_fraction": vol_p / (area * (setup.zsurf - setup.z_floor)),
+        "pbed_Pa": float(setup.v["PBED"]), "RW": setup.RW, "WW": setup.WW, "TREAD": setup.TREAD,
+        "NLUG": int(setup.v["NLUG"]), "bed_runtime": sim.get("bed_runtime"),
+        "wheel_runtime": sim.get("wheel_runtime"), "bed_seconds": _seconds(sim.get("bed_runtime")),
+        "wheel_seconds": _seconds(sim.get("wheel_runtime")), "cg_seconds": cg["cg_seconds"],
+        "frames": len(cg["records"]), "vars": vars_ or "",
+    }
+    data = {"test": "wheel", "run": run_info, "cg": setup.as_dict(), "metrics": res,
+            "frames": cg["records"], "figures": figs, "vtk": {"xz": str(vtkdir / "xz" / "cg.pvd"),
+                                                               "yz": str(vtkdir / "yz" / "cg.pvd"), "mean": means}}
+    resdir.mkdir(parents=True, exist_ok=True)
+    _write_json(resdir / "metrics.json", data)
+    from cg.vtk import atomic_path
+    with atomic_path(resdir / "report.md") as tmp:
+        Path(tmp).write_text(render_report(_clean(data)))
+    if not quiet:
+        b = res["halfspace"]["areas"]["B"]
+        print(f"wheel ({size}): {run_info['n_particles']} spheres, {cg['frames_in_window']} frames averaged; "
+              f"sigma_zz vs half-space (A_meas = {res['patch']['area_m2']:.4g} m2): mean rel. error "
+              f"{_pct(b['mean_rel_error'])}; best-fit area {res['halfspace']['best_fit'].get('factor', float('nan')):.2f} "
+              f"A_meas; results in {resdir}")
+    return data
+
+
+def make_parser():
+    ap = argparse.ArgumentParser(prog="python -m pipelines.wheel", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", choices=("small", "full"), default="full")
+    ap.add_argument("--np", type=int, default=2, dest="np_")
+    ap.add_argument("--runs", default="runs")
+    ap.add_argument("--results", default="results")
+    ap.add_argument("--vars", default=None, help='LIGGGHTS overrides, e.g. "-var V 0.5"')
+    ap.add_argument("--width-d", type=float, default=None)
+    ap.add_argument("--end-margin", type=float, default=None)
+    ap.add_argument("--timeout", type=float, default=None, help="LIGGGHTS wall-clock limit (s)")
+    ap.add_argument("--force-sim", action="store_true")
+    ap.add_argument("--force-bed", action="store_true")
+    ap.add_argument("--force-cg", action="store_true")
+    ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument("-q", "--quiet", action="store_true")
+    return ap
+
+
+def main(argv=None):
+    a = make_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING if a.quiet else logging.INFO, format="%(message)s")
+    try:
+        run(a.size, a.np_, a.runs, a.results, a.vars, a.width_d, a.end_margin, a.force_sim,
+            a.force_bed, a.force_cg, not a.no_figures, a.quiet, a.timeout)
+    except PipelineError as e:
+        print(f"pipelines.wheel: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,288 @@
+"""pipelines/: unit tests of the engine references and error metrics (synthetic wall logs with
+known answers), and small-size smoke runs of the iso and gravity pipelines (LIGGGHTS)."""
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from pipelines import metrics as M
+from pipelines import references as ref
+
+WALLS = ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")
+
+
+# ---------------------------------------------------------------------------------------------
+# synthetic wall logs
+# ---------------------------------------------------------------------------------------------
+def box_log(t, L0, c0, speed, p, dc=(0.0, 0.0, 0.0)):
+    """Wall log of a box whose walls move inwards at ``speed`` (per axis, m/s, each wall) while
+    the centre drifts at ``dc`` (m/s); the packing pushes each wall with pressure ``p`` (per
+    axis).  Column layout of sims/liggghts/inc/dumps.in (force ON the wall)."""
+    t = np.asarray(t, float)
+    L0, c0, speed, p, dc = (np.asarray(a, float) for a in (L0, c0, speed, p, dc))
+    L = L0[None, :] - 2 * speed[None, :] * t[:, None]
+    c = c0[None, :] + dc[None, :] * t[:, None]
+    A = np.stack([L[:, 1] * L[:, 2], L[:, 0] * L[:, 2], L[:, 0] * L[:, 1]], -1)
+    log = {"time": t, "step": np.round(t / 5e-5)}
+    for w in WALLS:
+        a = "xyz".index(w[0])
+        sgn = -1.0 if w.endswith("lo") else 1.0
+        pos = c.copy()
+        pos[:, a] = c[:, a] + sgn * L[:, a] / 2
+        vel = np.zeros_like(c)
+        vel[:, a] = -sgn * speed[a] + dc[a]
+        vel[:, [b for b in range(3) if b != a]] = dc[[b for b in range(3) if b != a]]
+        force = np.zeros_like(c)
+        force[:, a] = sgn * p[a] * A[:, a]      # pushed outwards by the packing
+        for k, comp in enumerate("xyz"):
+            log[f"{w}_{comp}"] = pos[:, k]
+            log[f"{w}_v{comp}"] = vel[:, k]
+            log[f"{w}_f{comp}"] = force[:, k]
+    return log, L, c
+
+
+T = np.linspace(0.0, 1.0, 201)
+L0 = (0.2, 0.3, 0.4)
+C0 = (0.01, -0.02, 0.03)
+SPEED = (0.005, 0.01, 0.02)
+
+
+def test_box_geometry_and_volume():
+    log, L, c = box_log(T, L0, C0, SPEED, (1e3, 1e3, 1e3), dc=(0.001, 0, -0.002))
+    np.testing.assert_allclose(ref.box_lengths(log), L, rtol=1e-12)
+    np.testing.assert_allclose(ref.box_center(log), c, atol=1e-15)
+    np.testing.assert_allclose(ref.box_volume(log), np.prod(L, axis=1), rtol=1e-12)
+    np.testing.assert_allclose(ref.face_areas(log)[:, 0], L[:, 1] * L[:, 2], rtol=1e-12)
+    np.testing.assert_allclose(ref.box_rates(log), np.tile(-2 * np.array(SPEED), (T.size, 1)), atol=1e-15)
+    np.testing.assert_allclose(ref.center_velocity(log), np.tile([0.001, 0, -0.002], (T.size, 1)), atol=1e-15)
+    M_tot = 12.5
+    np.testing.assert_allclose(ref.density(log, M_tot), M_tot / np.prod(L, axis=1), rtol=1e-12)
+
+
+def test_strains_both_definitions():
+    log, L, _ = box_log(T, L0, C0, SPEED, (1e3, 1e3, 1e3))
+    V = np.prod(L, axis=1)
+    V0 = np.prod(L0)
+    np.testing.assert_allclose(ref.volume_strain(log), V / V0 - 1, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(ref.volume_strain(log, definition="eulerian"),
+                               np.sum((L - np.array(L0)) / L, axis=1), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(ref.normal_strains(log), (L - np.array(L0)) / np.array(L0), atol=1e-15)
+    np.testing.assert_allclose(ref.normal_strains(log, definition="eulerian"),
+                               (L - np.array(L0)) / L, atol=1e-15)
+    # at 3 % isotropic compression the two definitions differ at second order: 3.09 % vs 3.00 %
+    e = ref.normal_strains(box_log([0.0, 1.0], (1, 1, 1), (0, 0, 0), (0.015,) * 3, (0,) * 3)[0])
+    assert np.isclose(e[-1, 0], -0.03)
+    e2 = ref.normal_strains(box_log([0.0, 1.0], (1, 1, 1), (0, 0, 0), (0.015,) * 3, (0,) * 3)[0],
+                            definition="eulerian")
+    assert np.isclose(e2[-1, 0], -0.03 / 0.97)
+    with pytest.raises(ValueError):
+        ref.normal_strains(log, definition="lagrangian")
+
+
+def test_strain_rate_is_dlogV_dt():
+    log, L, _ = box_log(T, L0, C0, SPEED, (1e3, 1e3, 1e3))
+    rate = ref.volume_strain_rate(log)
+    np.testing.assert_allclose(rate, np.sum(-2 * np.array(SPEED) / L, axis=1), rtol=1e-12)
+    # = d ln V / dt (numerical derivative of the exact volume)
+    dlnV = np.gradient(np.log(ref.box_volume(log)), T)
+    np.testing.assert_allclose(rate[1:-1], dlnV[1:-1], rtol=1e-4)
+    np.testing.assert_allclose(ref.normal_strain_rates(log), -2 * np.array(SPEED) / L, rtol=1e-12)
+
+
+def test_pressure_and_power():
+    p = np.array([1e3, 2e3, 4e3])
+    log, L, _ = box_log(T, L0, C0, SPEED, p)
+    A = np.stack([L[:, 1] * L[:, 2], L[:, 0] * L[:, 2], L[:, 0] * L[:, 1]], -1)
+    np.testing.assert_allclose(ref.wall_pressures(log), np.repeat(np.tile(p, (T.size, 1)), 2, axis=1),
+                               rtol=1e-12)
+    np.testing.assert_allclose(ref.axis_pressures(log), np.tile(p, (T.size, 1)), rtol=1e-12)
+    # A.4.1: total normal force over total area
+    np.testing.assert_allclose(ref.pressure(log), (A * p).sum(1) / A.sum(1), rtol=1e-12)
+    np.testing.assert_allclose(ref.mean_stress(log), p.mean(), rtol=1e-12)
+    # A.4.3: each wall moves inwards at speed s against the force p A: power 2 Σ s p A
+    P_in = 2 * (np.array(SPEED) * p * A).sum(1)
+    np.testing.assert_allclose(ref.wall_power(log), P_in, rtol=1e-12)
+    np.testing.assert_allclose(ref.power_density(log), P_in / np.prod(L, axis=1), rtol=1e-12)
+    assert np.all(ref.power_density(log) > 0)      # energy into the sample: S > 0 (cg sign)
+
+
+def test_isotropic_power_equals_sigma_colon_rate():
+    """For σ = −P I: S = σ : ε̇ = −P tr ε̇ — the wall power per volume must agree."""
+    log, _, _ = box_log(T, L0, C0, SPEED, (5e3, 5e3, 5e3), dc=(0.003, 0.0, 0.0))
+    np.testing.assert_allclose(ref.power_density(log), -ref.pressure(log) * ref.volume_strain_rate(log),
+                               rtol=1e-12)
+
+
+def test_static_walls_give_zero_rate_and_power():
+    log, _, _ = box_log(T, L0, C0, (0, 0, 0), (1e3, 1e3, 1e3))
+    assert np.all(ref.volume_strain_rate(log) == 0)
+    assert np.all(ref.power_density(log) == 0)
+    assert np.all(ref.volume_strain(log) == 0)
+    assert ref.motion_phases(log)["t_full"] is None
+
+
+def test_motion_phases_of_a_ramp():
+    t = np.arange(0, 1.0, 0.001)
+    vw = 0.025 * np.clip((t - 0.5) / 0.1, 0, 1) * (t < 0.8)
+    log, _, _ = box_log(t, L0, C0, (0, 0, 0), (0, 0, 0))
+    for w in WALLS:
+        a = "xyz"[("xyz".index(w[0]))]
+        log[f"{w}_v{a}"] = vw * (1 if w.endswith("lo") else -1)
+    ph = ref.motion_phases(log)
+    assert ph["t_start"] == pytest.approx(0.501)
+    assert ph["t_full"] == pytest.approx(0.6)
+    assert ph["t_first_stop"] == pytest.approx(0.8)
+    assert ph["t_stop"] == pytest.approx(0.8)
+    assert ph["v_max"] == pytest.approx(0.025)
+
+
+def test_a42_estimate_integrates_to_the_final_volume_strain():
+    t = np.linspace(0, 1.2, 120001)
+    est = ref.volume_strain_rate_a42(t, 0.5, 0.1, 1.076, -0.087)
+    assert np.trapezoid(est, t) == pytest.approx(-0.087, rel=1e-4)
+    assert est[t < 0.5].max() == 0 and np.all(est[t > 1.076] == 0)
+    const = est[(t > 0.61) & (t < 1.07)]
+    assert np.allclose(const, const[0])
+
+
+def test_affine_fields_and_hydrostatic():
+    # box from centre 0, L0 = 1 to centre 0.01, L = 0.97: the walls' own displacements
+    c0, Lo, c, L = 0.0, 1.0, 0.01, 0.97
+    u = ref.affine_displacement(np.array([c - L / 2, c + L / 2]), c0, Lo, c, L)
+    np.testing.assert_allclose(u, [(c - L / 2) - (c0 - Lo / 2), (c + L / 2) - (c0 + Lo / 2)], atol=1e-15)
+    v = ref.affine_velocity(np.array([c - L / 2, c + L / 2]), c, L, 0.0, -0.05)
+    np.testing.assert_allclose(v, [0.025, -0.025])
+    # Eq. (11a) at first order
+    assert ref.eq11a_displacement(0.4, -0.03, 1.0, 1.0) == pytest.approx(-0.012)
+    z = np.array([-0.5, 0.0, 0.5, 0.7])
+    np.testing.assert_allclose(ref.hydrostatic_pressure(z, 1300.0, 9.81, 0.5, 100.0),
+                               [100 + 1300 * 9.81, 100 + 1300 * 9.81 * 0.5, 100, 100])
+    assert ref.shear_strain_xz(np.radians(3.0)) == pytest.approx(0.5 * 0.0524077793)
+    assert ref.shear_displacement_x(0.1, 0.0, np.radians(45)) == pytest.approx(0.1)
+
+
+def test_rows_at_steps():
+    log = {"step": np.array([8, 16, 24, 32.0])}
+    np.testing.assert_array_equal(ref.rows_at_steps(log, [0, 8, 16, 17, 23, 80]), [0, 0, 1, 1, 2, 3])
+
+
+# ---------------------------------------------------------------------------------------------
+# metrics
+# ---------------------------------------------------------------------------------------------
+def test_stats_and_series_error():
+    t = np.linspace(0, 1, 11)
+    ref_ = np.full(11, 2.0)
+    cg = ref_ * (1 + np.array([0, 0, 0, 0, 0, 0, 0.1, -0.1, 0.1, -0.1, 0.1]))
+    s = M.series_error(t, cg, ref_, 0.55, None)
+    assert s["n"] == 5 and s["mean_abs"] == pytest.approx(0.1) and s["std_abs"] == pytest.approx(0.0)
+    assert s["bias"] == pytest.approx(0.02)
+    s2 = M.series_error(t, cg, ref_, 0.55, 0.8, include_to=False)
+    assert s2["n"] == 2
+    assert M.stats([np.nan])["n"] == 0
+
+
+def test_central_mask_and_region_mean():
+    x = np.linspace(-0.5, 0.5, 11)
+    z = np.linspace(-0.5, 0.5, 11)
+    m = M.central_mask(x, z, (0.0, 0.0), (1.0, 1.0), 0.5)
+    assert m.sum() == 25           # |x|, |z| <= 0.25: 5 x 5 voxel centres
+    a = np.add.outer(x, z)
+    assert M.region_mean(a, m) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_profile_error_and_boundary_distance():
+    x = np.linspace(-0.49, 0.49, 50)
+    ana = 0.03 * x
+    den = np.abs(ana[np.abs(x) <= 0.4]).max()         # thesis: max |ana| over the interval
+    cg = ana + np.where(np.abs(x) > 0.3, 0.2, 0.01) * den
+    st, err = M.profile_error(x, cg, ana, -0.5, 0.5, 0.1, "max")
+    np.testing.assert_allclose(err, np.where(np.abs(x) > 0.3, 0.2, 0.01))
+    # error > 5 % for |x| > 0.3: the first failing voxel centre seen from the centre is the
+    # boundary-affected distance
+    d = 0.5 - x[x > 0.3].min()
+    assert st["boundary_distance_hi"] == pytest.approx(d)
+    assert st["boundary_distance_lo"] == pytest.approx(d)
+    assert st["boundary_distance"] == pytest.approx(d)
+    assert st["interval"] == pytest.approx([-0.4, 0.4])
+    assert st["n"] == int(np.sum(np.abs(x) <= 0.4))
+    # a perfect profile: nothing fails
+    st2, _ = M.profile_error(x, ana, ana, -0.5, 0.5, 0.1, "max")
+    assert st2["boundary_distance"] == 0.0 and st2["mean_abs"] == 0.0
+    # local normalisation
+    st3, e3 = M.profile_error(x, 1.1 * (1 + x), 1 + x, -0.5, 0.5, 0.0, "local")
+    assert st3["mean_abs"] == pytest.approx(0.1)
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------------------------
+def test_engine_yade_not_implemented(capsys):
+    from pipelines.run import main
+    assert main(["iso", "--engine", "yade", "--size", "small"]) == 2
+    assert "not implemented yet" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+# smoke runs (LIGGGHTS, small size, every 160th step dumped)
+# ---------------------------------------------------------------------------------------------
+needs_liggghts = pytest.mark.skipif(shutil.which("liggghts") is None,
+                                    reason="LIGGGHTS ('liggghts') is not on PATH (make deb)")
+SMOKE_VARS = "-var DUMPEVERY 160"
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    return tmp_path_factory.mktemp("pipelines")
+
+
+def _run(name, work, figures=True):
+    from pipelines.run import run
+    return run(name, "small", np_=1, runs=work / "runs", results=work / "results",
+               vars_=SMOKE_VARS, quiet=True, figures=figures)
+
+
+@needs_liggghts
+def test_iso_smoke(work):
+    data = _run("iso", work)
+    res = work / "results" / "iso-small"
+    m = json.loads((res / "metrics.json").read_text())
+    for key in ("rho", "P", "tr_eps", "tr_eps_eulerian", "tr_eps_rate", "S", "u_x", "v_x",
+                "boundary_distance_r", "sigma_xx", "P_mean_stress"):
+        assert key in m["metrics"], key
+    for key in ("rho", "P", "tr_eps", "tr_eps_rate", "S", "u_x", "v_x"):
+        assert m["metrics"][key]["mean_abs"] is not None and m["metrics"][key]["n"] > 0, key
+    assert {c["quantity"] for c in m["comparison"]} >= {"rho", "P", "tr_eps", "u_x"}
+    assert all(c["verdict"] in ("better", "worse", "same", "—") for c in m["comparison"])
+    # physically sane: CG pressure within 20 % of the wall pressure over the whole window,
+    # density within 10 % of M/V, compression (tr ε < 0) of the right size
+    assert m["metrics"]["P"]["max_abs"] < 0.20
+    assert m["metrics"]["rho"]["max_abs"] < 0.10
+    assert m["metrics"]["tr_eps"]["mean_abs"] < 0.3
+    assert m["metrics"]["P"]["n"] >= 5
+    report = (res / "report.md").read_text()
+    assert "Table 1" in report and "8.5 %" in report     # thesis P beside ours
+    assert (res / "vtk" / "cg.pvd").is_file()
+    assert len(list((res / "vtk").glob("cg_*.vti"))) == m["run"]["n_frames"] > 50
+    assert (res / "figures" / "fig34-36_pressure_t.png").is_file()
+    assert (res / "figures" / "fig24_density_map.png").is_file()
+    assert data["run"]["timings"]["simulation_s"] > 0
+    # resume: the simulation and every CG frame are skipped on a second run
+    data2 = _run("iso", work, figures=False)
+    assert data2["run"]["timings"]["simulation_s"] < 1.0
+    assert data2["run"]["timings"]["coarse_graining_s"] < 1.0
+
+
+@needs_liggghts
+def test_gravity_smoke(work):
+    _run("gravity", work)
+    res = work / "results" / "gravity-small"
+    m = json.loads((res / "metrics.json").read_text())
+    for key in ("P_z", "P_t", "u_z_top", "sigma_zz_z", "P_z_monotone"):
+        assert key in m["metrics"], key
+    assert m["metrics"]["P_z_monotone"]["monotone"], "hydrostatic CG P(z) must grow with depth"
+    assert m["metrics"]["P_z"]["mean_abs"] < 0.2
+    assert m["metrics"]["sigma_zz_z"]["mean_abs"] < 0.2
+    assert m["metrics"]["u_z_top"]["u_ref"] < 0       # the packing settles
+    assert (res / "report.md").is_file()
+    assert (res / "figures" / "fig73-75_pressure_z.png").is_file()
