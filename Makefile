@@ -15,11 +15,12 @@ export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
 .PHONY: help deb venv test bench bench-scale iso-test iso-cubic-test gravity-test gravity-cubic-test \
-        triax-test shear-test all-tests clean
+        triax-test shear-test all-tests wheel-test clean
 
 help:
 	@echo "make iso-test      isotropic compression test (i), end to end (SIZE=full|small)"
 	@echo "make test          unit + smoke tests (pytest)"
+	@echo "make wheel-test    loaded, driven wheel on cohesive soil; fields under the wheel"
 	@echo "make bench         field-loop benchmark (103 823 particles, 304 842 contacts, 50^3 grid)"
 	@echo "make bench-scale   frames/s on 1 and 2 Dask workers; 1x, 8x, 27x frame sizes"
 
@@ -53,6 +54,9 @@ bench-scale: venv
 iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test: deb venv
 	$(PY) -m pipelines.run $(@:-test=) --size $(SIZE) --engine $(ENGINE) --np $(NP) \
 	      --runs $(RUNS) --results $(RESULTS)
+
+wheel-test: deb venv
+	$(PY) -m pipelines.wheel --size $(SIZE) --np $(NP) --runs $(RUNS) --results $(RESULTS)
 
 all-tests: iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test
 

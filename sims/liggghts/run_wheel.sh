@@ -1,0 +1,89 @@
+#!/bin/bash
+# run_wheel.sh -- the vehicle-on-soil test (thesis §3.2): soil bed, then the driven wheel.
+#
+#   sims/liggghts/run_wheel.sh bed|wheel [SIZE=small|full] [OUT=dir] [BED=dir] [NP=n]
+#                              [TIMEOUT=seconds] [VARS="-var NAME value ..."]
+#
+#   bed    make the pre-stressed soil bed (in.soil_bed) in OUT
+#          (default <repo>/runs/samples/soil_bed_<SIZE>)
+#   wheel  drive the wheel over the bed in BED (default <repo>/runs/samples/soil_bed_<SIZE>,
+#          made first if BED/sample.restart is missing) into OUT (default <repo>/runs/wheel_<SIZE>)
+#   SIZE   small (default, ~550 spheres) | full (~33 k spheres); inc/wheel_size_<SIZE>.in
+#   NP     MPI ranks (default 1; >1 uses mpirun, root-safe)
+#   VARS   LIGGGHTS index-variable overrides; the geometry ones (LX LY HBED PHIBED PHI0 RW WW
+#          TREAD NLUG) are passed to make_wheel.py too.  A bed made with other VARS than the
+#          wheel run is not detected: give the bed its own BED=dir.
+#
+# Conventions as run.sh: each run directory gets meshes/ (make_wheel.py), post/, log.liggghts,
+# screen.txt (stdout + stderr) and runtime.txt; LIGGGHTS runs as stdbuf -o0 under
+# timeout -s KILL; MPI as root via OMPI_ALLOW_RUN_AS_ROOT(_CONFIRM)=1.
+set -euo pipefail
+SIMDIR="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+ROOT="$(cd "$SIMDIR/../.." && pwd)"
+WHAT="${1:?usage: run_wheel.sh bed|wheel [SIZE=small|full] [OUT=dir] [BED=dir] [NP=n] [TIMEOUT=s] [VARS=...]}"; shift
+SIZE=small; OUT=""; BED=""; NP=1; TIMEOUT=86400; VARS=""
+for kv in "$@"; do
+  case "$kv" in
+    SIZE=*|OUT=*|BED=*|NP=*|TIMEOUT=*|VARS=*) eval "${kv%%=*}=\"\${kv#*=}\"" ;;
+    *) echo "run_wheel.sh: unknown argument '$kv'" >&2; exit 2 ;;
+  esac
+done
+case "$SIZE" in small|full) ;; *) echo "run_wheel.sh: SIZE must be small or full" >&2; exit 2 ;; esac
+LIGGGHTS="${LIGGGHTS:-liggghts}"
+PY="${PYTHON:-python3}"
+SIZEFILE="$SIMDIR/inc/wheel_size_$SIZE.in"
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+
+val() {   # val NAME: -var NAME v in VARS wins over the size file
+  local re="-var $1 ([^ ]+)"
+  if [[ " $VARS " =~ $re ]]; then echo "${BASH_REMATCH[1]}"; return; fi
+  sed -n "s/^variable $1 *index *\([^ #]*\).*/\1/p" "$SIZEFILE" | head -1
+}
+
+launch() {   # launch INPUT [extra liggghts args]  (in the current directory)
+  local input="$1" t0 t1 rc=0; shift
+  local cmd=(stdbuf -o0 "$LIGGGHTS" -in "$SIMDIR/$input" -log log.liggghts
+             -var SIMDIR "$SIMDIR" -var SIZE "$SIZE" "$@")
+  # shellcheck disable=SC2206
+  [ -n "$VARS" ] && cmd+=($VARS)
+  if [ "$NP" -gt 1 ]; then cmd=(mpirun --allow-run-as-root -np "$NP" "${cmd[@]}"); fi
+  echo "run_wheel.sh: in $(pwd): ${cmd[*]}"
+  t0=$(date +%s.%N)
+  timeout -s KILL "$TIMEOUT" "${cmd[@]}" > screen.txt 2>&1 || rc=$?
+  t1=$(date +%s.%N)
+  echo "$t0 $t1" | awk -v np="$NP" '{printf "%.1f s wall clock, NP=%s\n", $2-$1, np}' > runtime.txt
+  echo "run_wheel.sh: $input finished rc=$rc, $(cat runtime.txt)"
+  grep -h -E "^(BED|WHEEL|ERROR)" screen.txt | tail -4 || true
+  if [ $rc -ne 0 ] || grep -q "^ERROR" screen.txt; then
+    echo "run_wheel.sh: FAILED, see $(pwd)/screen.txt" >&2; tail -20 screen.txt >&2; return 1
+  fi
+}
+
+make_bed() {   # make_bed DIR
+  local dir="$1"
+  mkdir -p "$dir/post" "$dir/meshes"
+  ( cd "$dir"
+    rm -f sample.restart sample.dump sample.walls post/bed.txt
+    "$PY" "$SIMDIR/make_wheel.py" bed meshes --lx "$(val LX)" --ly "$(val LY)" --hbed "$(val HBED)" \
+        --phibed "$(val PHIBED)" --phi0 "$(val PHI0)" --rw "$(val RW)"
+    launch in.soil_bed )
+}
+
+BED="${BED:-$ROOT/runs/samples/soil_bed_$SIZE}"
+case "$WHAT" in
+  bed)
+    make_bed "${OUT:-$BED}" ;;
+  wheel)
+    if [ ! -f "$BED/sample.restart" ]; then
+      echo "run_wheel.sh: bed $BED missing, creating it"; make_bed "$BED"
+    fi
+    BED="$(cd "$BED" && pwd)"
+    OUT="${OUT:-$ROOT/runs/wheel_$SIZE}"
+    mkdir -p "$OUT/post" "$OUT/meshes"
+    OUT="$(cd "$OUT" && pwd)"
+    rm -f "$OUT"/post/*.dump "$OUT"/post/wheel.txt
+    ( cd "$OUT" && "$PY" "$SIMDIR/make_wheel.py" wheel meshes --sample "$BED" --rw "$(val RW)" \
+          --ww "$(val WW)" --tread "$(val TREAD)" --nlug "$(val NLUG)" \
+      && launch in.wheel -var SAMPLEDIR "$BED" ) ;;
+  *) echo "run_wheel.sh: unknown step '$WHAT' (bed or wheel)" >&2; exit 2 ;;
+esac

@@ -1,0 +1,126 @@
+"""Vehicle on soil (pipelines/wheel.py, sims/liggghts/in.soil_bed + in.wheel): a small end-to-end
+run.  LIGGGHTS makes a ~550-sphere cohesive, frictional bed (pre-stressed to 100 kPa, then
+unloaded), drives the lugged tyre over it under load control, and the pipeline coarse-grains
+every frame on grids that follow the wheel.  Checks: the moving grids are centred under the
+wheel (against the tyre mesh the engine dumped, an independent record of where the wheel was),
+the time-averaged σ_zz under the wheel is compressive and decays with depth, the half-space
+formula, and the outputs.  Runs in ~30 s on 2 cores."""
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cg.vtk import read_npz, read_pvd
+
+pytestmark = pytest.mark.skipif(shutil.which("liggghts") is None,
+                                reason="liggghts not on PATH (Debian package 'liggghts', `make deb`): "
+                                       "the wheel test runs the engine")
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    from pipelines import wheel
+
+    base = tmp_path_factory.mktemp("wheel")
+    data = wheel.run(size="small", np_=1, runs=base / "runs", results=base / "results", quiet=True)
+    return base, data
+
+
+def _tyre_centre(stl):
+    v = [list(map(float, s.split()[1:4])) for s in Path(stl).read_text().splitlines()
+         if s.strip().startswith("vertex")]
+    return np.mean(v, axis=0)
+
+
+def test_halfspace_formula():
+    from pipelines.wheel import halfspace_sigma_zz
+
+    p, A = 4e4, 0.23
+    a = np.sqrt(A / np.pi)
+    assert halfspace_sigma_zz(0.0, p, A) == pytest.approx(-p)
+    # at z = a: 1 - 1/2^{3/2}
+    assert halfspace_sigma_zz(a, p, A) == pytest.approx(-p * (1 - 2 ** -1.5))
+    # far field = Boussinesq point load 3F/(2 pi z^2)
+    z = 50 * a
+    assert halfspace_sigma_zz(z, p, A) == pytest.approx(-3 * p * A / (2 * np.pi * z**2), rel=2e-3)
+
+
+def test_contact_patch_steiner():
+    from pipelines.wheel import contact_patch
+
+    r = 0.01
+    one = contact_patch(np.array([[0.0, 0.0, 0.1]]), np.array([[0.0, 0.0, -5.0]]), np.array([r]))
+    assert one["area"] == pytest.approx(np.pi * r * r)
+    sq = np.array([[0, 0, 0.1], [0.1, 0, 0.1], [0.1, 0.1, 0.1], [0, 0.1, 0.1]], float)
+    f = np.tile([0.0, 0.0, -1.0], (4, 1))
+    out = contact_patch(sq, f, np.full(4, r))
+    assert out["area"] == pytest.approx(0.01 + 0.4 * r + np.pi * r * r)
+    assert out["z_interface"] == pytest.approx(0.1)
+    # a contact pulling the tyre down carries no load and is left out
+    assert contact_patch(sq, -f, np.full(4, r))["n"] == 0
+
+
+def test_moving_grid_centred_under_wheel(small):
+    base, data = small
+    post = base / "runs" / "wheel_small" / "post"
+    for plane in ("xz", "yz"):
+        entries = read_pvd(Path(data["vtk"][plane]))
+        assert len(entries) == len(data["frames"]) > 10
+    checked = 0
+    for rec in data["frames"]:
+        c = _tyre_centre(post / f"tyre_{rec['step']}.stl")
+        for plane in ("xz", "yz"):
+            g, _, meta = read_npz(Path(data["vtk"][plane]).parent / f"cg_{rec['index']:05d}.npz")
+            # horizontally centred at the wheel centre (x); y centred on the bin axis
+            assert g.center[0] == pytest.approx(c[0], abs=1e-6)
+            assert g.center[1] == pytest.approx(0.0, abs=1e-9)
+            assert meta["wheel_center"][0] == pytest.approx(c[0], abs=1e-6)
+        checked += 1
+    xs = [r["x_wheel"] for r in data["frames"]]
+    assert xs[-1] - xs[0] > 0.15          # the wheel did travel
+    assert checked == len(data["frames"])
+    assert data["metrics"]["centring"]["max_abs_dx_m"] < 1e-9
+
+
+def test_sigma_zz_under_wheel_compressive_and_decaying(small):
+    base, data = small
+    g, f, meta = read_npz(Path(data["vtk"]["mean"]["yz"]).with_suffix(".npz"))
+    assert meta["frames"] == data["metrics"]["wheel"]["frames_in_window"] >= 10
+    s = f["stress"][1, :, :, 2, 2]                  # middle x layer, (y, z)
+    ny = s.shape[0]
+    prof = s[ny // 2 - 2: ny // 2 + 2].mean(axis=0)  # 4 voxels about y = 0 (thesis Fig. 53)
+    z = g.axis(2)
+    lo, hi = data["metrics"]["halfspace"]["interval_z_m"]
+    m = (z >= lo) & (z <= hi)
+    assert m.sum() >= 4
+    sz = prof[m]
+    assert np.all(sz < 0), sz                       # compressive (tension-positive convention)
+    mag = -sz[::-1]                                 # from the top of the interval downwards
+    assert mag[0] > 1.5 * mag[-1]                   # decays with depth ...
+    assert np.all(np.diff(mag) < 0.05 * mag[0])     # ... (nearly) monotonically
+    # the wheel adds to the bed's own stress: under the wheel more compressive than before it
+    before = np.asarray(data["metrics"]["halfspace"]["profile"]["sigma_zz_bed_before_Pa"], float)[m]
+    assert np.all(sz < before)
+    assert data["metrics"]["checks"]["compressive"] and data["metrics"]["checks"]["decays"]
+
+
+def test_wheel_run_outputs(small):
+    base, data = small
+    res = base / "results" / "wheel-small"
+    m = json.loads((res / "metrics.json").read_text())
+    w = m["metrics"]["wheel"]
+    # load control: the mean vertical force in the window within 25 % of the target
+    assert w["Fz_mean_N"] == pytest.approx(w["load_target_N"], rel=0.25)
+    assert w["Fx_mean_N"] > 0                       # driven with positive slip: traction forward
+    assert m["metrics"]["patch"]["area_m2"] > 0
+    assert set(m["metrics"]["halfspace"]["areas"]) == {"A", "B", "C", "D"}
+    text = (res / "report.md").read_text()
+    assert "half-space" in text and "Checks" in text
+    for name in ("wheel_xz_fields.png", "wheel_yz_fields.png", "wheel_sigma_zz_halfspace.png",
+                 "wheel_xz_rho_u.png", "wheel_yz_rho_u.png", "wheel_timeseries.png"):
+        assert (res / name).stat().st_size > 10_000
+    log = (base / "runs" / "wheel_small" / "post" / "wheel.txt").read_text().splitlines()[0]
+    assert log.split()[1:] == ["time", "step", "x", "y", "z", "vx", "vz", "omega", "Fx", "Fy", "Fz",
+                               "Tx", "Ty", "Tz", "Fz_avg", "sinkage"]
