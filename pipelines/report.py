@@ -104,15 +104,34 @@ def _pm(mean, sd, pct=True):
     return f"{_fmt(mean, pct)} ± {_fmt(sd, pct)}"
 
 
-def write_outputs(spec, resdir: Path, metrics, run_info, figs):
+ENGINE_LABELS = {"liggghts": "LIGGGHTS", "yade": "YADE"}
+
+
+def cross_engine(spec, comp, other):
+    """Per report row, the other engines' headline numbers (from their metrics.json)."""
+    out = {}
+    for eng, data in (other or {}).items():
+        if data.get("test") != spec.name:
+            continue
+        m = data.get("metrics", {})
+        out[eng] = {"resultsdir": data.get("run", {}).get("resultsdir"),
+                    "n_particles": data.get("run", {}).get("n_particles"),
+                    "rows": {c["quantity"]: dict(zip(("mean", "std"), headline(m.get(c["quantity"]))))
+                             for c in comp}}
+    return out
+
+
+def write_outputs(spec, resdir: Path, metrics, run_info, figs, other=None):
     resdir = Path(resdir)
     resdir.mkdir(parents=True, exist_ok=True)
     comp = comparison(spec, metrics)
+    other = {e: d for e, d in (other or {}).items() if d.get("size") == run_info["size"]}
     data = _clean({"test": spec.name, "title": spec.title, "size": run_info["size"],
                    "thesis_column": spec.thesis_column, "thesis_section": spec.thesis_section,
                    "metrics": metrics, "thesis": spec.thesis, "comparison": comp,
                    "thesis_table1_grades": TABLE1_GRADES.get(spec.thesis_column, {}),
-                   "figures": figs, "run": run_info})
+                   "figures": figs, "run": run_info,
+                   "other_engines": cross_engine(spec, comp, other)})
     with atomic_path(resdir / "metrics.json") as tmp:
         Path(tmp).write_text(json.dumps(data, indent=2, default=_jdefault) + "\n")
     with atomic_path(resdir / "report.md") as tmp:
@@ -128,7 +147,7 @@ def render(spec, data):
     L.append(f"# {spec.title} — {size} size")
     L.append("")
     L.append(f"Thesis: Ahlman (2020) {spec.thesis_section}, Table 1 column \"{spec.thesis_column}\". "
-             f"Engine: LIGGGHTS-PUBLIC 3.8.0 (the thesis used AGX Dynamics).")
+             f"Engine: {r.get('engine_label', 'LIGGGHTS-PUBLIC 3.8.0')} (the thesis used AGX Dynamics).")
     L.append("")
     L.append("## Setup")
     L.append("")
@@ -167,17 +186,32 @@ def render(spec, data):
     L.append("Mean |relative error| ± standard deviation over the window (profiles: over the central "
              "interval, normalised by max |analytic| for u_x, v_x as in the thesis; P(z) locally).")
     L.append("")
-    L.append("| quantity | compared | ours | thesis (Table 1 / text) | thesis window | ours vs thesis |")
-    L.append("|---|---|---|---|---|---|")
+    eng = r.get("engine", "liggghts")
+    others = data.get("other_engines") or {}
+    ocols = "".join(f" {ENGINE_LABELS.get(e, e)} (same test) |" for e in others)
+    L.append(f"| quantity | compared | ours ({ENGINE_LABELS.get(eng, eng)}) |{ocols} thesis (Table 1 / text) "
+             "| thesis window | ours vs thesis |")
+    L.append("|---|---|---|" + "---|" * len(others) + "---|---|---|")
+
+    def cell(mean, sd, pct):
+        if pct:
+            return _pm(mean, sd, pct)
+        return f"{mean:.2f} r̄" if mean is not None else "—"
+
     for c in data["comparison"]:
         pct = c["quantity"] != "boundary_distance_r"
-        ours = _pm(c["ours_mean"], c["ours_std"], pct)
-        th = _pm(c["thesis_mean"], c["thesis_std"], pct)
-        if not pct:
-            ours = f"{c['ours_mean']:.2f} r̄" if c["ours_mean"] is not None else "—"
-            th = f"{c['thesis_mean']:.2f} r̄" if c["thesis_mean"] is not None else "—"
-        L.append(f"| `{c['quantity']}` | {c['label']} | {ours} | {th} | {c['thesis_window'] or ''} | "
+        ours = cell(c["ours_mean"], c["ours_std"], pct)
+        th = cell(c["thesis_mean"], c["thesis_std"], pct)
+        oc = "".join(f" {cell(o['rows'].get(c['quantity'], {}).get('mean'), o['rows'].get(c['quantity'], {}).get('std'), pct)} |"
+                     for o in others.values())
+        L.append(f"| `{c['quantity']}` | {c['label']} | {ours} |{oc} {th} | {c['thesis_window'] or ''} | "
                  f"**{c['verdict']}** |")
+    if others:
+        L.append("")
+        L.append("Other engines' columns: " + "; ".join(
+            f"{ENGINE_LABELS.get(e, e)} from `{o['resultsdir']}` ({o['n_particles']} particles)"
+            for e, o in others.items()) + ". The two engines run the same protocol, materials and "
+            "time step; see the README (\"LIGGGHTS and YADE\") for why they differ.")
     L.append("")
     worse = [c for c in data["comparison"] if c["verdict"] == "worse"]
     better = [c for c in data["comparison"] if c["verdict"] == "better"]
@@ -204,7 +238,7 @@ def render(spec, data):
         L.append("")
         L.append(", ".join(f"{k}: {v}" for k, v in grades.items()))
         L.append("")
-    L.extend(_caveats(spec, size, r))
+    L.extend(_caveats(spec, size, r, eng))
     return "\n".join(L) + "\n"
 
 
@@ -271,10 +305,11 @@ def _details(spec, m, r):
     return L
 
 
-def _caveats(spec, size, r):
+def _caveats(spec, size, r, engine="liggghts"):
     L = ["## Differences from the thesis", ""]
-    L.append("- Engine: LIGGGHTS Hertz contacts with restitution 0.5 and Poisson 0.3 (AGX NDEM in the "
-             "thesis), dt = 5e-5 s; walls move with prescribed velocities (no motor inertia).")
+    L.append(f"- Engine: {ENGINE_LABELS.get(engine, engine)} Hertz contacts with restitution 0.5 and "
+             "Poisson 0.3 (AGX NDEM in the thesis), dt = 5e-5 s; walls move with prescribed "
+             "velocities (no motor inertia).")
     L.append("- References are computed from the wall log (positions, velocities, forces on the walls) "
              "at every dump: ρ = M/V, P = Σ|F_n|/ΣA, tr ε = ΔV/V0, tr ε̇ = V̇/V = Σ L̇/L, S = −ΣF·v/V. "
              "The thesis' tr ε̇ (A.4.2) was a piecewise fit; it is reported too (`tr_eps_rate_a42`).")

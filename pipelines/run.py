@@ -1,6 +1,6 @@
 """Run one thesis test end to end: simulate, coarse-grain every frame, compare, report.
 
-    python -m pipelines.run TEST [--size small|full] [--engine liggghts] [--np N]
+    python -m pipelines.run TEST [--size small|full] [--engine liggghts|yade] [--np N]
                             [--runs runs] [--results results] [--vars "-var NAME value ..."]
                             [--width-d 1.5] [--force-sim] [--force-cg] [-q]
 
@@ -8,14 +8,20 @@ TEST is one of iso, iso-cubic, gravity, gravity-cubic, triax, shear (thesis §3.
 (i)–(vi)).  Steps, each skipped when its outputs are complete:
 
 1. simulation: ``sims/liggghts/run.sh`` into ``<runs>/<test>_<size>/`` (it creates the sample
-   under ``<runs>/samples/`` first if missing); a marker ``pipeline_sim.json`` is written at the
-   end and the step is skipped while the marker matches the settings;
+   under ``<runs>/samples/`` first if missing); with ``--engine yade`` ``sims/yade/run.sh`` into
+   ``<runs>/yade/<test>_<size>/`` (samples under ``<runs>/yade/samples/``); a marker
+   ``pipeline_sim.json`` is written at the end and the step is skipped while the marker matches
+   the settings;
 2. coarse graining of every dump frame on the thesis' slab grid ({N, 3, N}, N = 50, xz-plane
    through the sample centre, Gaussian R = 2L, R = 1.5 d at full size) into the VTK series
-   ``<results>/<test>[-small]/vtk/cg.pvd`` (+ ``.vti`` and ``.npz`` per frame); frames already
+   ``<results>/<test>[-yade][-small]/vtk/cg.pvd`` (+ ``.vti`` per frame); frames already
    written are skipped;
 3. analysis against the engine references, figures (PNG), ``metrics.json`` and ``report.md``
-   in ``<results>/<test>[-small]/`` (always redone: cheap).
+   in ``<results>/<test>[-yade][-small]/`` (always redone: cheap).  When the other engine's
+   results of the same test and size exist, the report shows both engines side by side.
+
+Both engines write the same wall log (``post/walls.txt``, same columns) and their frames are
+read into the same :class:`cg.Frame`, so everything after step 1 is engine-independent.
 """
 from __future__ import annotations
 
@@ -31,6 +37,8 @@ import threading
 import time
 from pathlib import Path
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .config import DUMPEVERY_FULL, N_VOXELS, TESTS, THICKNESS, WIDTH_D
@@ -38,7 +46,48 @@ from .config import DUMPEVERY_FULL, N_VOXELS, TESTS, THICKNESS, WIDTH_D
 log = logging.getLogger("pipelines")
 ROOT = Path(__file__).resolve().parent.parent
 RUN_SH = ROOT / "sims" / "liggghts" / "run.sh"
-DT = 5e-5                      # sims/liggghts/inc/materials.in
+DT = 5e-5                      # sims/liggghts/inc/materials.in, sims/yade/common.py
+
+
+@dataclass(frozen=True)
+class Engine:
+    name: str
+    label: str                 # for reports
+    run_sh: Path
+    exe_env: str               # environment variable naming the executable
+    exe: str
+    sample_file: str           # marker of a finished sample
+    subdir: str                # runs/<subdir>: run directories and samples
+    suffix: str                # results/<test><suffix>[-small]
+
+
+ENGINES = {
+    "liggghts": Engine("liggghts", "LIGGGHTS-PUBLIC 3.8.0", RUN_SH, "LIGGGHTS", "liggghts",
+                       "sample.restart", "", ""),
+    "yade": Engine("yade", "YADE 2023.02a", ROOT / "sims" / "yade" / "run.sh", "YADE", "yade",
+                   "sample.npz", "yade", "-yade"),
+}
+
+
+def get_engine(name) -> "Engine":
+    try:
+        return ENGINES[name]
+    except KeyError:
+        raise PipelineError(f"unknown engine {name!r}; known: {', '.join(ENGINES)}") from None
+
+
+def result_dir(results: Path, name, size, engine="liggghts") -> Path:
+    e = get_engine(engine)
+    return Path(results) / (name + e.suffix + ("" if size == "full" else "-small"))
+
+
+def run_dir(runs: Path, name, size, engine="liggghts") -> Path:
+    e = get_engine(engine)
+    return Path(runs) / e.subdir / f"{name}_{size}"
+
+
+def samples_dir(runs: Path, engine="liggghts") -> Path:
+    return Path(runs) / get_engine(engine).subdir / "samples"
 WRITE_FIELDS = ("density", "velocity", "volume_fraction", "displacement", "stress",
                 "kinetic_stress", "pressure", "strain", "strain_rate", "power_density")
 SIM_MARKER = "pipeline_sim.json"
@@ -68,45 +117,50 @@ def _jdefault(o):
 # ---------------------------------------------------------------------------------------------
 # 1. simulation
 # ---------------------------------------------------------------------------------------------
-def sim_settings(spec, size, np_, vars_):
+def sim_settings(spec, size, np_, vars_, engine="liggghts"):
     v = vars_ or ""
     if size == "full" and spec.sim in DUMPEVERY_FULL and "DUMPEVERY" not in v:
         v = (v + f" -var DUMPEVERY {DUMPEVERY_FULL[spec.sim]}").strip()
-    return {"engine": "liggghts", "sim": spec.sim, "sample": spec.sample, "size": size,
+    if engine == "yade":
+        np_ = 1                 # YADE runs one thread (sims/yade/run.sh)
+    return {"engine": engine, "sim": spec.sim, "sample": spec.sample, "size": size,
             "np": int(np_), "vars": v}
 
 
-def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=False, timeout=None):
-    """Run the LIGGGHTS test unless ``rundir`` holds a finished run with the same settings."""
-    settings = sim_settings(spec, size, np_, vars_)
+def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=False, timeout=None,
+             engine="liggghts"):
+    """Run the engine's test unless ``rundir`` holds a finished run with the same settings."""
+    eng = get_engine(engine)
+    settings = sim_settings(spec, size, np_, vars_, engine)
     marker = rundir / SIM_MARKER
     sample_dir = samples / f"{spec.sample}_{size}"
+    sample_file = sample_dir / eng.sample_file
     if marker.is_file() and not force:
         try:
             done = json.loads(marker.read_text())
         except ValueError:
             done = {}
-        same_sample = done.get("sample_stamp") == _stamp(sample_dir / "sample.restart")
+        same_sample = done.get("sample_stamp") == _stamp(sample_file)
         if done.get("settings") == settings and same_sample and (rundir / "post" / "walls.txt").is_file():
             log.info("simulation: %s is complete (%s), skipping", rundir, marker.name)
             return done
         log.info("simulation: %s has a different or broken run%s, rerunning", rundir,
                  "" if same_sample else " (the sample changed)")
-    if shutil.which(os.environ.get("LIGGGHTS", "liggghts")) is None:
-        raise PipelineError("LIGGGHTS ('liggghts') is not on PATH: run 'make deb' (Debian "
-                            "package liggghts) or set LIGGGHTS=/path/to/liggghts")
-    if not RUN_SH.is_file():
-        raise PipelineError(f"{RUN_SH} is missing")
+    if shutil.which(os.environ.get(eng.exe_env, eng.exe)) is None:
+        raise PipelineError(f"{eng.label} ('{eng.exe}') is not on PATH: run 'make deb' (Debian "
+                            f"package {eng.exe}) or set {eng.exe_env}=/path/to/{eng.exe}")
+    if not eng.run_sh.is_file():
+        raise PipelineError(f"{eng.run_sh} is missing")
     rundir.mkdir(parents=True, exist_ok=True)
     marker.unlink(missing_ok=True)
-    cmd = ["bash", str(RUN_SH), spec.sim, f"SIZE={size}", f"SAMPLE={spec.sample}",
-           f"OUT={rundir}", f"NP={int(np_)}"]
+    cmd = ["bash", str(eng.run_sh), spec.sim, f"SIZE={size}", f"SAMPLE={spec.sample}",
+           f"OUT={rundir}", f"NP={settings['np']}"]
     if timeout:
         cmd.append(f"TIMEOUT={int(timeout)}")
     if settings["vars"]:
         cmd.append(f"VARS={settings['vars']}")
     env = dict(os.environ, SAMPLES=str(samples))
-    if not (sample_dir / "sample.restart").is_file():
+    if not sample_file.is_file():
         log.info("sample %s is missing: run.sh creates it first", sample_dir)
     log.info("simulation: %s", " ".join(shlex.quote(c) for c in cmd))
     t0 = time.time()
@@ -134,7 +188,7 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
     done = {"settings": settings, "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "wall_clock_s": round(wall, 1), "runtime_txt": _read(rundir / "runtime.txt"),
             "command": cmd, "sample": str(sample_dir),
-            "sample_stamp": _stamp(sample_dir / "sample.restart")}
+            "sample_stamp": _stamp(sample_file)}
     _write_json(marker, done)
     log.info("simulation: done in %.1f s (%s)", wall, done["runtime_txt"])
     return done
@@ -185,7 +239,29 @@ def _globs(rundir):
             str(post / "wallcontacts.*.dump"), str(post / "walls.txt"))
 
 
-def cg_setup(rundir: Path, size, width_d=None):
+def list_run_steps(rundir: Path, engine="liggghts"):
+    """Dump steps of a run, in order."""
+    from cg import io
+
+    if engine == "yade":
+        return io.yade.list_steps(str(rundir / "post" / "frame_*.npz"))
+    return io.list_steps(_globs(rundir)[0])
+
+
+def iter_run_frames(rundir: Path, steps, engine="liggghts", wall_log=None, contacts=True):
+    """Frames of a run (lazily) as :class:`cg.Frame`, whichever engine wrote them."""
+    from cg import io
+
+    if engine == "yade":
+        return io.yade.iter_frames(str(rundir / "post" / "frame_*.npz"), dt=DT, steps=steps,
+                                   wall_log=wall_log)
+    parts, cont, walls, _ = _globs(rundir)
+    if not contacts:
+        return io.iter_frames(parts, dt=DT, steps=steps)
+    return io.iter_frames(parts, cont, walls, dt=DT, steps=steps, wall_log=wall_log)
+
+
+def cg_setup(rundir: Path, size, width_d=None, engine="liggghts"):
     """Reference frame, kernel and slab grid of a run (thesis Fig. 19: {N, 3, N}, xz-plane
     through the centre of the wall box at t = 0, R = 2L)."""
     from cg import io
@@ -194,31 +270,33 @@ def cg_setup(rundir: Path, size, width_d=None):
 
     from . import references as ref
 
-    parts, cont, walls, wlog = _globs(rundir)
-    steps = io.list_steps(parts)
+    wlog = _globs(rundir)[3]
+    try:
+        steps = list_run_steps(rundir, engine)
+    except io.DumpError:
+        steps = []
     if not steps:
         raise PipelineError(f"{rundir}/post: no particle dumps")
     wall_log = io.read_wall_log(wlog)
-    first = next(io.iter_frames(parts, cont, walls, dt=DT, steps=[steps[0]], wall_log=wall_log))
+    first = next(iter_run_frames(rundir, [steps[0]], engine, wall_log))
     d = first.mean_diameter()
     wd = WIDTH_D[size] if width_d is None else float(width_d)
     R = wd * d
     center = ref.box_center(wall_log)[0]
     grid = Grid.slab(center, R / 2, n=N_VOXELS, thickness=THICKNESS, plane="xz")
     return {"steps": steps, "wall_log": wall_log, "first": first, "d": d, "width_d": wd,
-            "kernel": Gaussian(R), "grid": grid}
+            "kernel": Gaussian(R), "grid": grid, "engine": engine}
 
 
 def coarse_grain_series(rundir: Path, vtkdir: Path, setup, sim_id, force=False, quiet=False):
     """Coarse-grain every dump frame into ``vtkdir`` (skips frames already written)."""
     from tqdm import tqdm
 
-    from cg import io
     from cg.fields import coarse_grain
     from cg.vtk import SeriesWriter, atomic_path
 
     grid, kernel, first = setup["grid"], setup["kernel"], setup["first"]
-    config = {"sim": sim_id, "kernel": kernel.as_dict(), "width_d": setup["width_d"],
+    config = {"sim": sim_id, "engine": setup.get("engine", "liggghts"), "kernel": kernel.as_dict(), "width_d": setup["width_d"],
               "mean_diameter": setup["d"], "grid": grid.as_dict(), "reference_step": first.step,
               "fields": list(WRITE_FIELDS), "steps": [int(s) for s in setup["steps"]]}
     cfg_path = vtkdir / CG_CONFIG
@@ -248,9 +326,9 @@ def coarse_grain_series(rundir: Path, vtkdir: Path, setup, sim_id, force=False, 
              vtkdir)
     t0 = time.perf_counter()
     if todo:
-        parts, cont, walls, wlog = _globs(rundir)
         index = {s: k for k, s in todo}
-        frames = io.iter_frames(parts, cont, walls, dt=DT, steps=list(index), wall_log=setup["wall_log"])
+        frames = iter_run_frames(rundir, list(index), setup.get("engine", "liggghts"),
+                                 setup["wall_log"])
         with writer:
             for frame in tqdm(frames, total=len(todo), unit="frame", disable=quiet,
                               desc="coarse graining"):
@@ -271,7 +349,7 @@ def _particles(frame):
 
 
 def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, quiet=False,
-                figures=True):
+                figures=True, other=None):
     from cg import io
 
     from . import analysis, plots, report
@@ -289,8 +367,8 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
             raise PipelineError(f"{shear_txt} is missing (rotation angle log of in.shear)")
         ctx.shear_log = io.read_wall_log(shear_txt)
     ctx.first_particles = _particles(first)
-    parts, cont, walls, _ = _globs(rundir)
-    last = next(io.iter_frames(parts, dt=DT, steps=[setup["steps"][-1]]))
+    engine = setup.get("engine", "liggghts")
+    last = next(iter_run_frames(rundir, [setup["steps"][-1]], engine, contacts=False))
     ctx.last_particles = _particles(last)
 
     ke = thermo_kinetic_energy(rundir / "screen.txt")
@@ -304,7 +382,8 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
     figs = plots.make_figures(spec, ctx, series, plot, info, sel, resdir / "figures") if figures else {}
     timings["plots_s"] = round(time.perf_counter() - t0, 2)
     run_info = {
-        "test": spec.name, "title": spec.title, "size": size, "engine": "liggghts",
+        "test": spec.name, "title": spec.title, "size": size, "engine": engine,
+        "engine_label": get_engine(engine).label,
         "rundir": str(rundir), "resultsdir": str(resdir), "vtk_series": str(writer.pvd_path),
         "n_frames": int(len(times)), "n_particles": int(first.n_particles),
         "total_mass_kg": ctx.total_mass, "mean_diameter_m": d, "mean_radius_m": d / 2,
@@ -326,7 +405,7 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
                 "v_rms_max_m_s": float(np.sqrt(2 * kmax / ctx.total_mass)),
                 "v_rms_mean_m_s": float(np.sqrt(2 * ke[1][m].mean() / ctx.total_mass)),
                 "window": w, "source": "LIGGGHTS thermo KinEng (screen.txt)"}
-    return report.write_outputs(spec, resdir, metrics, run_info, figs)
+    return report.write_outputs(spec, resdir, metrics, run_info, figs, other=other)
 
 
 def thermo_kinetic_energy(screen):
@@ -384,37 +463,48 @@ def _select_times(spec, ctx, times):
 # ---------------------------------------------------------------------------------------------
 def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="results", vars_=None,
         width_d=None, force_sim=False, force_cg=False, quiet=False, timeout=None, figures=True):
-    if engine != "liggghts":
-        raise PipelineError(f"engine {engine!r}: not implemented yet (only 'liggghts')")
+    get_engine(engine)
     if name not in TESTS:
         raise PipelineError(f"unknown test {name!r}; known: {', '.join(TESTS)}")
     if size not in ("small", "full"):
         raise PipelineError("--size must be small or full")
     spec = TESTS[name]
     runs, results = Path(runs).resolve(), Path(results).resolve()
-    rundir = runs / f"{name}_{size}"
-    resdir = results / (name if size == "full" else f"{name}-small")
-    samples = runs / "samples"
-    if size == "small" and int(np_) > 1:
+    rundir = run_dir(runs, name, size, engine)
+    resdir = result_dir(results, name, size, engine)
+    samples = samples_dir(runs, engine)
+    if engine == "liggghts" and size == "small" and int(np_) > 1:
         log.info("size small: running LIGGGHTS on 1 rank (a few hundred particles: MPI only adds "
                  "overhead)")
         np_ = 1
     t_all = time.perf_counter()
     timings = {}
     t0 = time.perf_counter()
-    sim_info = simulate(spec, size, np_, rundir, samples, vars_, force_sim, timeout)
+    sim_info = simulate(spec, size, np_, rundir, samples, vars_, force_sim, timeout, engine)
     timings["simulation_s"] = round(time.perf_counter() - t0, 1)
     timings["simulation_wall_clock_s"] = sim_info.get("wall_clock_s")
-    setup = cg_setup(rundir, size, width_d)
+    setup = cg_setup(rundir, size, width_d, engine)
     writer, dt_cg = coarse_grain_series(rundir, resdir / "vtk", setup, sim_info.get("finished"),
                                         force_cg, quiet)
     timings["coarse_graining_s"] = round(dt_cg, 1)
-    out = analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, quiet, figures)
+    others = {e: result_dir(results, name, size, e) for e in ENGINES if e != engine}
+    other = {e: _load_metrics(d) for e, d in others.items()}
+    other = {e: v for e, v in other.items() if v is not None}
+    out = analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, quiet, figures,
+                      other)
     timings["total_s"] = round(time.perf_counter() - t_all, 1)
     # rewrite with the final timings
     out = analyse_total(resdir, timings)
     log.info("done: %s (%.1f s); report %s", spec.title, timings["total_s"], resdir / "report.md")
     return out
+
+
+def _load_metrics(resdir):
+    """metrics.json of another engine's run of the same test, or None."""
+    try:
+        return json.loads((Path(resdir) / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def analyse_total(resdir, timings):
@@ -430,7 +520,8 @@ def make_parser():
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("test", choices=list(TESTS))
     ap.add_argument("--size", default="full", choices=["small", "full"])
-    ap.add_argument("--engine", default="liggghts")
+    ap.add_argument("--engine", default="liggghts", choices=list(ENGINES),
+                    help="DEM engine: liggghts (sims/liggghts) or yade (sims/yade, serial)")
     ap.add_argument("--np", type=int, default=2, help="MPI ranks for the simulation (full size)")
     ap.add_argument("--runs", default="runs", help="simulation folder (runs/<test>_<size>)")
     ap.add_argument("--results", default="results", help="results folder")

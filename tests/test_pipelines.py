@@ -217,10 +217,19 @@ def test_profile_error_and_boundary_distance():
 # ---------------------------------------------------------------------------------------------
 # CLI
 # ---------------------------------------------------------------------------------------------
-def test_engine_yade_not_implemented(capsys):
-    from pipelines.run import main
-    assert main(["iso", "--engine", "yade", "--size", "small"]) == 2
-    assert "not implemented yet" in capsys.readouterr().err
+def test_unknown_engine(capsys):
+    from pipelines.run import run, PipelineError
+    with pytest.raises(PipelineError, match="unknown engine 'mercury'"):
+        run("iso", size="small", engine="mercury")
+
+
+def test_engine_paths(tmp_path):
+    from pipelines.run import result_dir, run_dir, samples_dir
+    assert result_dir(tmp_path, "iso", "full") == tmp_path / "iso"
+    assert result_dir(tmp_path, "iso", "small", "yade") == tmp_path / "iso-yade-small"
+    assert run_dir(tmp_path, "gravity", "small", "yade") == tmp_path / "yade" / "gravity_small"
+    assert samples_dir(tmp_path, "yade") == tmp_path / "yade" / "samples"
+    assert samples_dir(tmp_path) == tmp_path / "samples"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -286,3 +295,29 @@ def test_gravity_smoke(work):
     assert m["metrics"]["u_z_top"]["u_ref"] < 0       # the packing settles
     assert (res / "report.md").is_file()
     assert (res / "figures" / "fig73-75_pressure_z.png").is_file()
+
+
+needs_yade = pytest.mark.skipif(shutil.which("yade") is None,
+                                reason="YADE ('yade') is not on PATH (make deb)")
+
+
+@needs_liggghts
+@needs_yade
+def test_iso_smoke_yade_beside_liggghts(work):
+    """ENGINE=yade: the same pipeline on YADE frames; the report puts LIGGGHTS beside it."""
+    from pipelines.run import run
+    if not (work / "results" / "iso-small" / "metrics.json").is_file():
+        _run("iso", work, figures=False)
+    data = run("iso", "small", engine="yade", runs=work / "runs", results=work / "results",
+               vars_=SMOKE_VARS, quiet=True, figures=False)
+    res = work / "results" / "iso-yade-small"
+    m = json.loads((res / "metrics.json").read_text())
+    assert m["run"]["engine"] == "yade" and data["run"]["n_frames"] > 50
+    assert (work / "runs" / "yade" / "iso_small" / "post" / "walls.txt").is_file()
+    assert m["metrics"]["P"]["max_abs"] < 0.20
+    assert m["metrics"]["rho"]["max_abs"] < 0.10
+    lig = json.loads((work / "results" / "iso-small" / "metrics.json").read_text())
+    other = m["other_engines"]["liggghts"]["rows"]
+    assert other["P"]["mean"] == pytest.approx(lig["metrics"]["P"]["mean_abs"])
+    report = (res / "report.md").read_text()
+    assert "ours (YADE)" in report and "LIGGGHTS (same test)" in report
