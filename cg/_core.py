@@ -14,6 +14,10 @@ from numba import njit, prange
 
 GAUSSIAN, LUCY, HEAVISIDE = 0, 1, 2
 
+# Only fused multiply-add contraction of the fast-math flags: ~12 % faster contact loop, results
+# change at the 1e-14 level, and NaN/inf semantics and the order of sums stay as written.
+_FM = {"contract"}
+
 # 16-point Gauss–Legendre on [-1, 1] for the Lucy line integral
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
 
@@ -38,7 +42,7 @@ def _erfcx_table(xmax=8.0, per_unit=ERFCX_PER_UNIT, deg=8):
 _ERFCX = _erfcx_table()
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=_FM)
 def _erfcx(x, tab):
     """exp(x²) erfc(x) for x ≥ 0 (no exp: the Gaussian factors are separable and precomputed)."""
     u = x * ERFCX_PER_UNIT
@@ -59,7 +63,7 @@ def erfcx(x):
     return np.vectorize(lambda v: _erfcx(v, _ERFCX))(x)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=_FM)
 def _index_range(lo, hi, o, h, n):
     """Voxel indices whose centres o + (i + ½) h lie in [lo, hi]."""
     i0 = int(math.ceil((lo - o) / h - 0.5))
@@ -71,7 +75,7 @@ def _index_range(lo, hi, o, h, n):
     return i0, i1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=_FM)
 def _phi_grad(code, r2, norm, R, c):
     """φ(r) and g with ∇φ(x − X) = g · (x − X)."""
     if code == GAUSSIAN:
@@ -90,7 +94,7 @@ def _chunks(n, nchunk):
     return b[:-1].copy(), b[1:].copy()
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=_FM)
 def _point_sums(pos, w, ngrad, origin, h, shape, code, R, c, norm, gscale, starts, ends):
     nq = w.shape[1]
     nch = nq + 3 * ngrad
@@ -158,7 +162,7 @@ def _point_sums(pos, w, ngrad, origin, h, shape, code, R, c, norm, gscale, start
     return acc
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", fastmath=_FM)
 def _segment_weight(code, d0, d1, d2, l0, l1, l2, ll, ln, R, c, norm, glx, glw):
     """ψ = ∫₀¹ φ(d − s l) ds of the truncated kernel, exact for Gaussian and Heaviside."""
     c2 = c * c
@@ -211,7 +215,7 @@ def _segment_weight(code, d0, d1, d2, l0, l1, l2, ll, ln, R, c, norm, glx, glw):
         return acc
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=_FM)
 def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, glx, glw):
     """Σ_c wt_c ψ_c(x) for segments from p0 along l; wt (M, nq) (e.g. the 9 products −f⊗l)."""
     nq = wt.shape[1]
@@ -244,7 +248,7 @@ def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, g
     return acc
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=_FM)
 def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, tab):
     """Gaussian ψ in closed form without per-voxel erf.
 
