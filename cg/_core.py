@@ -364,7 +364,12 @@ def _order(points, origin, h):
     if points.shape[0] == 0:
         return np.arange(0)
     idx = np.floor((points - origin) / h).astype(np.int64)
-    return np.lexsort((idx[:, 2], idx[:, 1], idx[:, 0]))
+    idx -= idx.min(axis=0)
+    n = idx.max(axis=0) + 1
+    if float(n[0]) * float(n[1]) * float(n[2]) >= 2.0 ** 62:
+        return np.lexsort((idx[:, 2], idx[:, 1], idx[:, 0]))
+    # one integer key and a stable sort: the lexsort permutation, 3x faster
+    return np.argsort((idx[:, 0] * n[1] + idx[:, 1]) * n[2] + idx[:, 2], kind="stable")
 
 
 # The work is cut into a fixed number of chunks, each with a private grid, summed in a fixed
