@@ -9,6 +9,7 @@ DEB_PKGS   ?= liggghts yade paraview python3-paraview openmpi-bin
 SIZE       ?= full
 ENGINE     ?= liggghts
 NP         ?= 2
+WORKERS    ?= 1
 RESULTS    ?= results
 RUNS       ?= runs
 export OMPI_ALLOW_RUN_AS_ROOT := 1
@@ -53,7 +54,7 @@ bench-scale: venv
 # --- thesis test suite (pipelines/) ------------------------------------------------------
 iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test: deb venv
 	$(PY) -m pipelines.run $(@:-test=) --size $(SIZE) --engine $(ENGINE) --np $(NP) \
-	      --runs $(RUNS) --results $(RESULTS)
+	      --workers $(WORKERS) --runs $(RUNS) --results $(RESULTS)
 
 wheel-test: deb venv
 	$(PY) -m pipelines.wheel --size $(SIZE) --np $(NP) --runs $(RUNS) --results $(RESULTS)

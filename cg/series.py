@@ -36,6 +36,7 @@ class SeriesSpec:
     engine: str = "liggghts"                          # liggghts dumps or yade frame archives
     block: Optional[list] = None                      # block decomposition inside each frame
     threads: Optional[int] = None                     # numba threads per task
+    formats: list = field(default_factory=lambda: ["vti", "npz"])   # files written per frame
 
     def read_kwargs(self):
         return dict(dt=self.dt, pair_keywords=self.pair_keywords, wall_keywords=self.wall_keywords,
@@ -112,7 +113,7 @@ def process_frame(spec: SeriesSpec, index: int, step: int, average: bool = False
     from .vtk import SeriesWriter
 
     frame, f = compute_frame(spec, step)
-    w = SeriesWriter(spec.out, spec.basename, pvd_each_frame=False)
+    w = SeriesWriter(spec.out, spec.basename, formats=tuple(spec.formats), pvd_each_frame=False)
     w.write(index, frame.time, f.grid, f, f.meta)
     if average:
         return index, frame.time, dict(f)
@@ -165,7 +166,7 @@ def run_series(spec: SeriesSpec, steps, workers: int = 1, scheduler: Optional[st
     from .grid import Grid
     from .vtk import SeriesWriter, write_npz, write_vti
 
-    writer = SeriesWriter(spec.out, spec.basename, pvd_each_frame=False)
+    writer = SeriesWriter(spec.out, spec.basename, formats=tuple(spec.formats), pvd_each_frame=False)
     todo = [(k, s) for k, s in enumerate(steps) if not (resume and writer.done(k))]
     skipped = len(steps) - len(todo)
     if skipped:

@@ -288,8 +288,25 @@ def cg_setup(rundir: Path, size, width_d=None, engine="liggghts"):
             "kernel": Gaussian(R), "grid": grid, "engine": engine}
 
 
-def coarse_grain_series(rundir: Path, vtkdir: Path, setup, sim_id, force=False, quiet=False):
-    """Coarse-grain every dump frame into ``vtkdir`` (skips frames already written)."""
+def series_spec(rundir: Path, vtkdir: Path, setup):
+    """The run's frames as a :class:`cg.series.SeriesSpec` (paths and parameters only), for
+    coarse graining on Dask workers."""
+    from cg.series import SeriesSpec
+
+    engine = setup.get("engine", "liggghts")
+    parts, cont, walls, wlog = _globs(rundir)
+    if engine == "yade":
+        parts, cont, walls = str(rundir / "post" / "frame_*.npz"), None, None
+    return SeriesSpec(particles=parts, contacts=cont, walls=walls, wall_log=wlog, dt=DT,
+                      reference_step=int(setup["first"].step), kernel=setup["kernel"].as_dict(),
+                      grid=setup["grid"].as_dict(), fields=list(WRITE_FIELDS), out=str(vtkdir),
+                      basename="cg", engine=engine, formats=["vti"])
+
+
+def coarse_grain_series(rundir: Path, vtkdir: Path, setup, sim_id, force=False, quiet=False,
+                        workers=1, scheduler=None):
+    """Coarse-grain every dump frame into ``vtkdir`` (skips frames already written); with
+    ``workers`` > 1 or a ``scheduler`` address the frames run on Dask (cg.series)."""
     from tqdm import tqdm
 
     from cg.fields import coarse_grain
@@ -325,7 +342,13 @@ def coarse_grain_series(rundir: Path, vtkdir: Path, setup, sim_id, force=False, 
              setup["d"], grid.spacing[0], "x".join(map(str, grid.shape)), len(steps) - len(todo),
              vtkdir)
     t0 = time.perf_counter()
-    if todo:
+    if todo and (int(workers) > 1 or scheduler):
+        from cg.series import run_series
+
+        log.info("coarse graining on Dask: %s", scheduler or f"{int(workers)} local workers")
+        run_series(series_spec(rundir, vtkdir, setup), steps, workers=int(workers),
+                   scheduler=scheduler, resume=True, progress=not quiet)
+    elif todo:
         index = {s: k for k, s in todo}
         frames = iter_run_frames(rundir, list(index), setup.get("engine", "liggghts"),
                                  setup["wall_log"])
@@ -462,7 +485,8 @@ def _select_times(spec, ctx, times):
 
 # ---------------------------------------------------------------------------------------------
 def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="results", vars_=None,
-        width_d=None, force_sim=False, force_cg=False, quiet=False, timeout=None, figures=True):
+        width_d=None, force_sim=False, force_cg=False, quiet=False, timeout=None, figures=True,
+        workers=1, scheduler=None):
     get_engine(engine)
     if name not in TESTS:
         raise PipelineError(f"unknown test {name!r}; known: {', '.join(TESTS)}")
@@ -485,7 +509,7 @@ def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="resul
     timings["simulation_wall_clock_s"] = sim_info.get("wall_clock_s")
     setup = cg_setup(rundir, size, width_d, engine)
     writer, dt_cg = coarse_grain_series(rundir, resdir / "vtk", setup, sim_info.get("finished"),
-                                        force_cg, quiet)
+                                        force_cg, quiet, workers, scheduler)
     timings["coarse_graining_s"] = round(dt_cg, 1)
     others = {e: result_dir(results, name, size, e) for e in ENGINES if e != engine}
     other = {e: _load_metrics(d) for e, d in others.items()}
@@ -530,6 +554,10 @@ def make_parser():
     ap.add_argument("--width-d", type=float, default=None,
                     help=f"kernel width R in mean diameters (default {WIDTH_D})")
     ap.add_argument("--timeout", type=int, default=None, help="simulation time limit (s)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="coarse-grain frames on N local Dask workers (loopback LocalCluster)")
+    ap.add_argument("--scheduler", default=None,
+                    help="coarse-grain frames on an existing Dask cluster (scheduler address)")
     ap.add_argument("--force-sim", action="store_true", help="rerun the simulation")
     ap.add_argument("--force-cg", action="store_true", help="redo every CG frame")
     ap.add_argument("--no-figures", action="store_true", help="metrics and report only")
@@ -543,7 +571,7 @@ def main(argv=None):
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         run(a.test, a.size, a.engine, a.np, a.runs, a.results, a.vars, a.width_d, a.force_sim,
-            a.force_cg, a.quiet, a.timeout, not a.no_figures)
+            a.force_cg, a.quiet, a.timeout, not a.no_figures, a.workers, a.scheduler)
     except PipelineError as e:
         print(f"pipelines.run: error: {e}", file=sys.stderr)
         return 2

@@ -283,6 +283,25 @@ def test_iso_smoke(work):
 
 
 @needs_liggghts
+def test_iso_dask_workers_equal_serial(work):
+    """--workers 2: frames coarse-grained on a loopback Dask cluster equal the serial ones."""
+    from cg.vtk import read_vti
+    from pipelines.run import run
+    res = work / "results" / "iso-small" / "vtk"
+    if not (res / "cg.pvd").is_file():
+        _run("iso", work, figures=False)
+    serial = {k: read_vti(res / f"cg_{k:05d}.vti")[1] for k in (0, 7, 40)}
+    data = run("iso", "small", np_=1, runs=work / "runs", results=work / "results",
+               vars_=SMOKE_VARS, quiet=True, figures=False, force_cg=True, workers=2)
+    assert data["run"]["timings"]["coarse_graining_s"] > 0
+    for k, f in serial.items():
+        g = read_vti(res / f"cg_{k:05d}.vti")[1]
+        assert set(g) == set(f)
+        for name in f:
+            np.testing.assert_array_equal(g[name], f[name], err_msg=f"frame {k} {name}")
+
+
+@needs_liggghts
 def test_gravity_smoke(work):
     _run("gravity", work)
     res = work / "results" / "gravity-small"
