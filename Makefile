@@ -16,7 +16,7 @@ export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
 .PHONY: help deb venv test bench bench-scale iso-test iso-cubic-test gravity-test gravity-cubic-test \
-        triax-test shear-test all-tests wheel-test clean
+        triax-test shear-test all-tests wheel-test table1 clean
 
 help:
 	@echo "make iso-test      isotropic compression test (i), end to end (SIZE=full|small)"
@@ -60,6 +60,11 @@ wheel-test: deb venv
 	$(PY) -m pipelines.wheel --size $(SIZE) --np $(NP) --runs $(RUNS) --results $(RESULTS)
 
 all-tests: iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test
+	$(PY) -m pipelines.table1 --results $(RESULTS) --size $(SIZE)
+
+# Table 1 of the thesis from whatever tests have been run (results/table1.md)
+table1: venv
+	$(PY) -m pipelines.table1 --results $(RESULTS) --size $(SIZE)
 
 clean:
 	rm -rf $(RESULTS) .pytest_cache

@@ -340,3 +340,19 @@ def test_iso_smoke_yade_beside_liggghts(work):
     assert other["P"]["mean"] == pytest.approx(lig["metrics"]["P"]["mean_abs"])
     report = (res / "report.md").read_text()
     assert "ours (YADE)" in report and "LIGGGHTS (same test)" in report
+
+
+def test_table1_collects_both_engines(tmp_path):
+    from pipelines import table1
+    from pipelines.run import result_dir
+    for eng, p in (("liggghts", 0.012), ("yade", 0.02)):
+        d = result_dir(tmp_path, "iso", "full", eng)
+        d.mkdir(parents=True)
+        m = {"rho": {"mean_abs": 0.025, "std_abs": 0.001}, "P": {"mean_abs": p, "std_abs": 0.01}}
+        (d / "metrics.json").write_text(json.dumps({"metrics": m, "run": {"n_particles": 24764}}))
+    path = table1.write(tmp_path, "full")
+    text = path.read_text()
+    row = next(line for line in text.splitlines() if "`P`" in line)
+    assert "1.2 %" in row and "2.0 %" in row and "8.5 %" in row and "better" in row
+    data = json.loads((tmp_path / "table1.json").read_text())
+    assert "gravity" in data["missing"] and "iso" not in data["missing"]
