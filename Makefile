@@ -10,6 +10,7 @@ SIZE       ?= full
 ENGINE     ?= liggghts
 NP         ?= 2
 WORKERS    ?= 1
+SAME_SAMPLE ?=
 RESULTS    ?= results
 RUNS       ?= runs
 export OMPI_ALLOW_RUN_AS_ROOT := 1
@@ -54,7 +55,7 @@ bench-scale: venv
 # --- thesis test suite (pipelines/) ------------------------------------------------------
 iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test: deb venv
 	$(PY) -m pipelines.run $(@:-test=) --size $(SIZE) --engine $(ENGINE) --np $(NP) \
-	      --workers $(WORKERS) --runs $(RUNS) --results $(RESULTS)
+	      --workers $(WORKERS) --runs $(RUNS) --results $(RESULTS) $(if $(SAME_SAMPLE),--same-sample)
 
 wheel-test: deb venv
 	$(PY) -m pipelines.wheel --size $(SIZE) --np $(NP) --runs $(RUNS) --results $(RESULTS)

@@ -154,6 +154,9 @@ def render(spec, data):
     L.append("| | |")
     L.append("|---|---|")
     L.append(f"| particles | {r['n_particles']} (total mass {r['total_mass_kg']:.4g} kg) |")
+    st = (r.get("simulation") or {}).get("settings") or {}
+    if st.get("sample") == "liggghts":
+        L.append(f"| sample | the LIGGGHTS sample's packing, converted (`{st.get('sample_source')}`) |")
     L.append(f"| box at t = 0 / end (m) | {' × '.join(f'{v:.4f}' for v in r['box_initial_m'])} / "
              f"{' × '.join(f'{v:.4f}' for v in r['box_final_m'])} |")
     L.append(f"| mean diameter d (mass-weighted) | {r['mean_diameter_m']:.4g} m (r̄ = {r['mean_radius_m']:.4g} m) |")

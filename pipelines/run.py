@@ -128,13 +128,32 @@ def sim_settings(spec, size, np_, vars_, engine="liggghts"):
 
 
 def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=False, timeout=None,
-             engine="liggghts"):
-    """Run the engine's test unless ``rundir`` holds a finished run with the same settings."""
+             engine="liggghts", same_sample=None):
+    """Run the engine's test unless ``rundir`` holds a finished run with the same settings.
+
+    ``same_sample`` (YADE, random-sample tests): the LIGGGHTS sample directory whose packing
+    YADE starts from (converted by sims/yade/sample_liggghts.py), for a like-for-like
+    comparison of the two engines."""
     eng = get_engine(engine)
     settings = sim_settings(spec, size, np_, vars_, engine)
+    sample_name = spec.sample
+    if same_sample is not None:
+        if engine != "yade" or spec.sample != "random":
+            raise PipelineError("--same-sample is for YADE runs of the random-sample tests")
+        if not (Path(same_sample) / "sample.dump").is_file():
+            raise PipelineError(f"--same-sample: {same_sample}/sample.dump is missing: run the "
+                                f"LIGGGHTS test first (make {spec.name}-test SIZE={size})")
+        sample_name = "liggghts"
+        settings["sample"] = "liggghts"
+        settings["sample_source"] = str(same_sample)
     marker = rundir / SIM_MARKER
-    sample_dir = samples / f"{spec.sample}_{size}"
+    sample_dir = samples / f"{sample_name}_{size}"
     sample_file = sample_dir / eng.sample_file
+    if same_sample is not None and sample_file.is_file() and \
+            sample_file.stat().st_mtime < (Path(same_sample) / "sample.dump").stat().st_mtime:
+        log.info("the LIGGGHTS sample %s is newer than its YADE conversion: converting again",
+                 same_sample)
+        sample_file.unlink()
     if marker.is_file() and not force:
         try:
             done = json.loads(marker.read_text())
@@ -153,8 +172,10 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
         raise PipelineError(f"{eng.run_sh} is missing")
     rundir.mkdir(parents=True, exist_ok=True)
     marker.unlink(missing_ok=True)
-    cmd = ["bash", str(eng.run_sh), spec.sim, f"SIZE={size}", f"SAMPLE={spec.sample}",
+    cmd = ["bash", str(eng.run_sh), spec.sim, f"SIZE={size}", f"SAMPLE={sample_name}",
            f"OUT={rundir}", f"NP={settings['np']}"]
+    if same_sample is not None:
+        cmd.append(f"SRC={same_sample}")
     if timeout:
         cmd.append(f"TIMEOUT={int(timeout)}")
     if settings["vars"]:
@@ -486,7 +507,7 @@ def _select_times(spec, ctx, times):
 # ---------------------------------------------------------------------------------------------
 def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="results", vars_=None,
         width_d=None, force_sim=False, force_cg=False, quiet=False, timeout=None, figures=True,
-        workers=1, scheduler=None):
+        workers=1, scheduler=None, same_sample=False):
     get_engine(engine)
     if name not in TESTS:
         raise PipelineError(f"unknown test {name!r}; known: {', '.join(TESTS)}")
@@ -495,6 +516,10 @@ def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="resul
     spec = TESTS[name]
     runs, results = Path(runs).resolve(), Path(results).resolve()
     rundir = run_dir(runs, name, size, engine)
+    src = None
+    if same_sample:
+        src = samples_dir(runs, "liggghts") / f"{TESTS[name].sample}_{size}"
+        rundir = rundir.with_name(rundir.name + "_liggghts-sample")
     resdir = result_dir(results, name, size, engine)
     samples = samples_dir(runs, engine)
     if engine == "liggghts" and size == "small" and int(np_) > 1:
@@ -504,7 +529,7 @@ def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="resul
     t_all = time.perf_counter()
     timings = {}
     t0 = time.perf_counter()
-    sim_info = simulate(spec, size, np_, rundir, samples, vars_, force_sim, timeout, engine)
+    sim_info = simulate(spec, size, np_, rundir, samples, vars_, force_sim, timeout, engine, src)
     timings["simulation_s"] = round(time.perf_counter() - t0, 1)
     timings["simulation_wall_clock_s"] = sim_info.get("wall_clock_s")
     setup = cg_setup(rundir, size, width_d, engine)
@@ -558,6 +583,8 @@ def make_parser():
                     help="coarse-grain frames on N local Dask workers (loopback LocalCluster)")
     ap.add_argument("--scheduler", default=None,
                     help="coarse-grain frames on an existing Dask cluster (scheduler address)")
+    ap.add_argument("--same-sample", action="store_true",
+                    help="YADE: start from the LIGGGHTS sample's packing (converted), not a YADE sample")
     ap.add_argument("--force-sim", action="store_true", help="rerun the simulation")
     ap.add_argument("--force-cg", action="store_true", help="redo every CG frame")
     ap.add_argument("--no-figures", action="store_true", help="metrics and report only")
@@ -571,7 +598,8 @@ def main(argv=None):
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         run(a.test, a.size, a.engine, a.np, a.runs, a.results, a.vars, a.width_d, a.force_sim,
-            a.force_cg, a.quiet, a.timeout, not a.no_figures, a.workers, a.scheduler)
+            a.force_cg, a.quiet, a.timeout, not a.no_figures, a.workers, a.scheduler,
+            a.same_sample)
     except PipelineError as e:
         print(f"pipelines.run: error: {e}", file=sys.stderr)
         return 2

@@ -356,3 +356,11 @@ def test_table1_collects_both_engines(tmp_path):
     assert "1.2 %" in row and "2.0 %" in row and "8.5 %" in row and "better" in row
     data = json.loads((tmp_path / "table1.json").read_text())
     assert "gravity" in data["missing"] and "iso" not in data["missing"]
+
+
+def test_same_sample_needs_liggghts_sample(tmp_path):
+    from pipelines.run import PipelineError, run
+    with pytest.raises(PipelineError, match="sample.dump is missing"):
+        run("iso", "small", engine="yade", runs=tmp_path, results=tmp_path, same_sample=True)
+    with pytest.raises(PipelineError, match="random-sample tests"):
+        run("iso-cubic", "small", engine="yade", runs=tmp_path, results=tmp_path, same_sample=True)
