@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba import njit, prange
 
@@ -222,7 +221,6 @@ def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, g
     nchunk = starts.shape[0]
     nx, ny, nz = shape[0], shape[1], shape[2]
     acc = np.zeros((nchunk, nx, ny, nz, nq))
-    c2 = c * c
     for t in prange(nchunk):
         a = acc[t]
         for s in range(starts[t], ends[t]):

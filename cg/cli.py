@@ -50,7 +50,7 @@ def build_grid(kind, frame, spacing, n=50, center=None, plane="xz", thickness=3,
 
 def cmd_fields(a) -> int:
     from . import io
-    from .fields import coarse_grain, resolve_fields
+    from .fields import resolve_fields
     from .kernel import make_kernel
     from .series import SeriesSpec, iter_spec_frames, list_spec_steps, run_series
     from .vtk import atomic_path

@@ -28,7 +28,7 @@ import time as _time
 import numpy as np
 
 from . import _core
-from .frame import Frame, FrameError
+from .frame import Frame
 from .grid import Grid
 from .kernel import Gaussian, Kernel
 

@@ -11,6 +11,7 @@ import numpy as np
 from cg.vtk import atomic_path
 
 from .config import QUANTITY_LABELS, TABLE1_GRADES
+from .jsonio import clean as _clean, jdefault as _jdefault
 
 # metric keys reported per kind, in order (headline first); all have mean_abs ± std_abs
 ROWS = {
@@ -24,33 +25,6 @@ ROWS = {
               "eps_zz_eulerian", "P_mean_stress", "sigma_xx", "sigma_yy", "sigma_zz"],
     "shear": ["eps_xz", "u_x_z"],
 }
-
-
-def _jdefault(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-def _clean(o):
-    """NaN/inf → None so that metrics.json is strict JSON."""
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _clean(o.tolist())
-    if isinstance(o, (float, np.floating)):
-        return float(o) if math.isfinite(o) else None
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
-    return o
 
 
 def headline(m):

@@ -35,13 +35,13 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
-
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from .config import DUMPEVERY_FULL, N_VOXELS, TESTS, THICKNESS, WIDTH_D
+from .jsonio import read_text as _read, write_json as _write_json
 
 log = logging.getLogger("pipelines")
 ROOT = Path(__file__).resolve().parent.parent
@@ -96,22 +96,6 @@ CG_CONFIG = "cg_config.json"
 
 class PipelineError(RuntimeError):
     pass
-
-
-def _write_json(path, obj):
-    from cg.vtk import atomic_path
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text(json.dumps(obj, indent=2, default=_jdefault) + "\n")
-
-
-def _jdefault(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -242,13 +226,6 @@ def _stamp(p):
     except OSError:
         return None
     return [st.st_size, st.st_mtime_ns]
-
-
-def _read(p):
-    try:
-        return Path(p).read_text().strip()
-    except OSError:
-        return None
 
 
 # ---------------------------------------------------------------------------------------------

@@ -42,6 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .jsonio import clean as _clean, read_text as _read, write_json as _write_json
+
 log = logging.getLogger("pipelines.wheel")
 ROOT = Path(__file__).resolve().parent.parent
 SIMDIR = ROOT / "sims" / "liggghts"
@@ -72,37 +74,6 @@ class PipelineError(RuntimeError):
 # ------------------------------------------------------------------------------------------
 # small helpers
 # ------------------------------------------------------------------------------------------
-def _jdefault(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o)}")
-
-
-def _clean(o):
-    """NaN/inf -> None, recursively (strict JSON)."""
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_clean(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _clean(o.tolist())
-    if isinstance(o, (float, np.floating)):
-        return float(o) if np.isfinite(o) else None
-    if isinstance(o, np.integer):
-        return int(o)
-    return o
-
-
-def _write_json(path, obj):
-    from cg.vtk import atomic_path
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text(json.dumps(_clean(obj), indent=2, default=_jdefault) + "\n")
-
-
 def read_size_vars(size, vars_=None):
     """index variables of sims/liggghts/inc/wheel_size_<size>.in, overridden by ``vars_``."""
     out = {}
@@ -195,13 +166,6 @@ def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, for
             "bed_dir": str(beddir)}
     _write_json(marker, info)
     return info
-
-
-def _read(p):
-    try:
-        return Path(p).read_text().strip()
-    except OSError:
-        return None
 
 
 def _seconds(runtime_txt):

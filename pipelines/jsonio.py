@@ -1,0 +1,55 @@
+"""Strict JSON out of numpy-laden results, written atomically; small file readers."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def jdefault(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def clean(o):
+    """NaN/inf → None, recursively, so that the file is strict JSON."""
+    if isinstance(o, dict):
+        return {k: clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [clean(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return clean(o.tolist())
+    if isinstance(o, (float, np.floating)):
+        return float(o) if math.isfinite(o) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return o
+
+
+def dumps(obj) -> str:
+    return json.dumps(clean(obj), indent=2, default=jdefault) + "\n"
+
+
+def write_json(path, obj):
+    """Write ``obj`` to ``path`` through a temporary name (never a half-written file)."""
+    from cg.vtk import atomic_path
+
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(dumps(obj))
+
+
+def read_text(p):
+    """Stripped text of a file, or None if it cannot be read."""
+    try:
+        return Path(p).read_text().strip()
+    except OSError:
+        return None
