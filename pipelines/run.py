@@ -122,8 +122,9 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
     settings = sim_settings(spec, size, np_, vars_, engine)
     sample_name = spec.sample
     if same_sample is not None:
-        if engine != "yade" or spec.sample != "random":
-            raise PipelineError("--same-sample is for YADE runs of the random-sample tests")
+        if engine != "yade":
+            raise PipelineError("--same-sample is for YADE runs (it starts YADE from the LIGGGHTS "
+                                "sample)")
         if not (Path(same_sample) / "sample.dump").is_file():
             raise PipelineError(f"--same-sample: {same_sample}/sample.dump is missing: run the "
                                 f"LIGGGHTS test first (make {spec.name}-test SIZE={size})")
@@ -143,12 +144,12 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
             done = json.loads(marker.read_text())
         except ValueError:
             done = {}
-        same_sample = done.get("sample_stamp") == _stamp(sample_file)
-        if done.get("settings") == settings and same_sample and (rundir / "post" / "walls.txt").is_file():
+        unchanged = done.get("sample_stamp") == _stamp(sample_file)
+        if done.get("settings") == settings and unchanged and (rundir / "post" / "walls.txt").is_file():
             log.info("simulation: %s is complete (%s), skipping", rundir, marker.name)
             return done
         log.info("simulation: %s has a different or broken run%s, rerunning", rundir,
-                 "" if same_sample else " (the sample changed)")
+                 "" if unchanged else " (the sample changed)")
     if shutil.which(os.environ.get(eng.exe_env, eng.exe)) is None:
         raise PipelineError(f"{eng.label} ('{eng.exe}') is not on PATH: run 'make deb' (Debian "
                             f"package {eng.exe}) or set {eng.exe_env}=/path/to/{eng.exe}")
@@ -494,7 +495,10 @@ def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="resul
     runs, results = Path(runs).resolve(), Path(results).resolve()
     rundir = run_dir(runs, name, size, engine)
     src = None
-    if same_sample:
+    if same_sample and TESTS[name].sample != "random":
+        log.info("--same-sample: the %s sample is a lattice, identical in both engines already",
+                 TESTS[name].sample)
+    elif same_sample:
         src = samples_dir(runs, "liggghts") / f"{TESTS[name].sample}_{size}"
         rundir = rundir.with_name(rundir.name + "_liggghts-sample")
     resdir = result_dir(results, name, size, engine)

@@ -362,5 +362,5 @@ def test_same_sample_needs_liggghts_sample(tmp_path):
     from pipelines.run import PipelineError, run
     with pytest.raises(PipelineError, match="sample.dump is missing"):
         run("iso", "small", engine="yade", runs=tmp_path, results=tmp_path, same_sample=True)
-    with pytest.raises(PipelineError, match="random-sample tests"):
-        run("iso-cubic", "small", engine="yade", runs=tmp_path, results=tmp_path, same_sample=True)
+    with pytest.raises(PipelineError, match="for YADE runs"):
+        run("iso", "small", engine="liggghts", runs=tmp_path, results=tmp_path, same_sample=True)
