@@ -39,13 +39,16 @@ def test_blocks_equal_single_grid():
     g = cg.Grid(lo, (hi - lo) / 16, (16, 16, 16))
     k = Gaussian(0.9)
     a = coarse_grain(fr, g, k, reference=ref)
-    b = coarse_grain_blocks(fr, g, k, reference=ref, block=(5, 7, 4))
-    assert b.meta["blocks"] == 4 * 3 * 4
-    assert set(a) == set(b)
-    for name in a:
-        assert np.array_equal(np.isnan(a[name]), np.isnan(b[name])), name
-        scale = np.nanmax(np.abs(a[name])) or 1.0
-        assert np.nanmax(np.abs(a[name] - b[name])) <= 1e-13 * scale, name
+    # blocks wider and narrower than the halo (contributors looked up in halo-sized cells)
+    for block, n in (((5, 7, 4), 4 * 3 * 4), ((2, 3, 2), 8 * 6 * 8)):
+        b = coarse_grain_blocks(fr, g, k, reference=ref, block=block)
+        assert b.meta["blocks"] == n
+        assert b.meta["reference_step"] == a.meta["reference_step"]
+        assert set(a) == set(b)
+        for name in a:
+            assert np.array_equal(np.isnan(a[name]), np.isnan(b[name])), name
+            scale = np.nanmax(np.abs(a[name])) or 1.0
+            assert np.nanmax(np.abs(a[name] - b[name])) <= 1e-13 * scale, (block, name)
 
 
 def _spec(out, **kw):
