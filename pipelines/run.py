@@ -29,6 +29,7 @@ import argparse
 import json
 import logging
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -200,6 +201,9 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
     return done
 
 
+_YADE_LINE = re.compile(r"\bstep (\d+) t ([0-9.eE+-]+)")
+
+
 def _heartbeat(stop, screens, t0, every=60.0):
     """Log the latest LIGGGHTS thermo line (step, time) of the newest screen.txt every minute."""
     while not stop.wait(every):
@@ -215,6 +219,8 @@ def _heartbeat(stop, screens, t0, every=60.0):
         except OSError:
             continue
         rows = [r.split() for r in tail if r.split() and r.split()[0].isdigit() and len(r.split()) > 3]
+        # YADE scripts report "<test> step N t T ..." lines (sims/yade/common.py)
+        rows += [m.groups() for m in (_YADE_LINE.search(r) for r in tail) if m]
         if rows:
             log.info("simulation running (%s): step %s, t = %s s, %.0f s elapsed", path.parent.name,
                      rows[-1][0], rows[-1][1], time.time() - t0)
