@@ -33,23 +33,13 @@ LIGGGHTS="${LIGGGHTS:-liggghts}"
 PY="${PYTHON:-python3}"
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 
+# shellcheck source=launch.sh
+source "$SIMDIR/launch.sh"
 launch() {   # launch INPUT  (in the current directory)
-  local input="$1" t0 t1 rc=0
-  local cmd=(stdbuf -o0 "$LIGGGHTS" -in "$SIMDIR/$input" -log log.liggghts
-             -var SIMDIR "$SIMDIR" -var SIZE "$SIZE")
-  [ -n "${SAMPLEDIR:-}" ] && cmd+=(-var SAMPLEDIR "$SAMPLEDIR")
-  # shellcheck disable=SC2206
-  [ -n "$VARS" ] && cmd+=($VARS)
-  if [ "$NP" -gt 1 ]; then cmd=(mpirun --allow-run-as-root -np "$NP" "${cmd[@]}"); fi
-  echo "run.sh: in $(pwd): ${cmd[*]}"
-  t0=$(date +%s.%N)
-  timeout -s KILL "$TIMEOUT" "${cmd[@]}" > screen.txt 2>&1 || rc=$?
-  t1=$(date +%s.%N)
-  echo "$t0 $t1" | awk -v np="$NP" '{printf "%.1f s wall clock, NP=%s\n", $2-$1, np}' > runtime.txt
-  echo "run.sh: $input finished rc=$rc, $(cat runtime.txt)"
-  grep -h -E "^(SAMPLE|ERROR|TEST)" screen.txt | tail -5 || true
-  if [ $rc -ne 0 ] || grep -q "^ERROR" screen.txt; then
-    echo "run.sh: FAILED, see $(pwd)/screen.txt" >&2; tail -20 screen.txt >&2; return 1
+  if [ -n "${SAMPLEDIR:-}" ]; then
+    run_liggghts run.sh "^(SAMPLE|ERROR|TEST)" "$1" -var SAMPLEDIR "$SAMPLEDIR"
+  else
+    run_liggghts run.sh "^(SAMPLE|ERROR|TEST)" "$1"
   fi
 }
 

@@ -40,23 +40,10 @@ val() {   # val NAME: -var NAME v in VARS wins over the size file
   sed -n "s/^variable $1 *index *\([^ #]*\).*/\1/p" "$SIZEFILE" | head -1
 }
 
+# shellcheck source=launch.sh
+source "$SIMDIR/launch.sh"
 launch() {   # launch INPUT [extra liggghts args]  (in the current directory)
-  local input="$1" t0 t1 rc=0; shift
-  local cmd=(stdbuf -o0 "$LIGGGHTS" -in "$SIMDIR/$input" -log log.liggghts
-             -var SIMDIR "$SIMDIR" -var SIZE "$SIZE" "$@")
-  # shellcheck disable=SC2206
-  [ -n "$VARS" ] && cmd+=($VARS)
-  if [ "$NP" -gt 1 ]; then cmd=(mpirun --allow-run-as-root -np "$NP" "${cmd[@]}"); fi
-  echo "run_wheel.sh: in $(pwd): ${cmd[*]}"
-  t0=$(date +%s.%N)
-  timeout -s KILL "$TIMEOUT" "${cmd[@]}" > screen.txt 2>&1 || rc=$?
-  t1=$(date +%s.%N)
-  echo "$t0 $t1" | awk -v np="$NP" '{printf "%.1f s wall clock, NP=%s\n", $2-$1, np}' > runtime.txt
-  echo "run_wheel.sh: $input finished rc=$rc, $(cat runtime.txt)"
-  grep -h -E "^(BED|WHEEL|ERROR)" screen.txt | tail -4 || true
-  if [ $rc -ne 0 ] || grep -q "^ERROR" screen.txt; then
-    echo "run_wheel.sh: FAILED, see $(pwd)/screen.txt" >&2; tail -20 screen.txt >&2; return 1
-  fi
+  run_liggghts run_wheel.sh "^(BED|WHEEL|ERROR)" "$@"
 }
 
 make_bed() {   # make_bed DIR
