@@ -29,10 +29,11 @@ def split_grid(grid: Grid, block) -> list:
     return out
 
 
-def subframe(frame: Frame, bounds, halo: float, candidates=None, branches=None) -> Frame:
+def subframe(frame: Frame, bounds, halo: float, candidates=None, branches=None):
     """The part of ``frame`` that can contribute inside ``bounds`` (3, 2) widened by ``halo``:
     particles within it, pair and wall contacts whose segment box meets it (with their end
-    particles, and their branches kept explicitly so periodic images survive).
+    particles, and their branches kept explicitly so periodic images survive).  Returns the
+    sub-frame and the indices in ``frame`` of its particles.
 
     ``candidates`` = (particle, pair, wall) index arrays that hold every contributor (from a
     :class:`_Bins` look-up); None scans the whole frame.  ``branches``: ``frame.branches()``
@@ -62,7 +63,6 @@ def subframe(frame: Frame, bounds, halo: float, candidates=None, branches=None) 
     wsel = cw[np.all((wmax >= lo) & (wmin <= hi), axis=1)]
     keep = np.zeros(frame.n_particles, bool)
     keep[cp[near_c]] = True
-    near = keep.copy()
     keep[frame.pair_i[csel]] = True
     keep[frame.pair_j[csel]] = True
     keep[frame.wall_particle[wsel]] = True
@@ -79,7 +79,7 @@ def subframe(frame: Frame, bounds, halo: float, candidates=None, branches=None) 
         wall_particle=new[frame.wall_particle[wsel]], wall_id=frame.wall_id[wsel],
         wall_force=frame.wall_force[wsel], wall_point=frame.wall_point[wsel],
         box=frame.box, periodic=frame.periodic, source=frame.source, meta=frame.meta,
-    ), near
+    ), idx
 
 
 class _Bins:
@@ -154,14 +154,11 @@ def coarse_grain_blocks(frame: Frame, grid: Grid, kernel, reference=None, fields
     bsize = np.broadcast_to(np.asarray(block, int), (3,))
 
     def piece(sl, sub_grid):
-        sub, _ = subframe(frame, sub_grid.bounds, kernel.cutoff, bins.lookup(sub_grid.bounds),
-                          bins.branches)
+        sub, idx = subframe(frame, sub_grid.bounds, kernel.cutoff, bins.lookup(sub_grid.bounds),
+                            bins.branches)
         ref = None
         if X0 is not None:
-            k = np.searchsorted(frame.ids, sub.ids) if _sorted(frame.ids) else None
-            if k is None or np.any(frame.ids[np.clip(k, 0, frame.n_particles - 1)] != sub.ids):
-                k = _index_of(frame.ids, sub.ids)
-            ref = Frame(positions=X0[k], velocities=np.zeros((k.size, 3)), radii=sub.radii,
+            ref = Frame(positions=X0[idx], velocities=np.zeros((idx.size, 3)), radii=sub.radii,
                         masses=sub.masses, ids=sub.ids, box=frame.box, periodic=frame.periodic,
                         time=reference.time, step=reference.step, source=reference.source)
         return sub, ref
@@ -192,11 +189,3 @@ def coarse_grain_blocks(frame: Frame, grid: Grid, kernel, reference=None, fields
                 blocks=len(blocks), block=list(bsize))
     return FieldSet(grid, meta, out)
 
-
-def _sorted(a):
-    return a.size < 2 or bool(np.all(a[1:] > a[:-1]))
-
-
-def _index_of(ids, wanted):
-    order = np.argsort(ids)
-    return order[np.searchsorted(ids[order], wanted)]

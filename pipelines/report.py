@@ -81,11 +81,12 @@ def _pm(mean, sd, pct=True):
 ENGINE_LABELS = {"liggghts": "LIGGGHTS", "yade": "YADE"}
 
 
-def cross_engine(spec, comp, other):
-    """Per report row, the other engines' headline numbers (from their metrics.json)."""
+def cross_engine(spec, size, comp, other):
+    """Per report row, the other engines' headline numbers (from their metrics.json of the
+    same test and size)."""
     out = {}
     for eng, data in (other or {}).items():
-        if data.get("test") != spec.name:
+        if data.get("test") != spec.name or data.get("size") != size:
             continue
         m = data.get("metrics", {})
         out[eng] = {"resultsdir": data.get("run", {}).get("resultsdir"),
@@ -99,13 +100,12 @@ def write_outputs(spec, resdir: Path, metrics, run_info, figs, other=None):
     resdir = Path(resdir)
     resdir.mkdir(parents=True, exist_ok=True)
     comp = comparison(spec, metrics)
-    other = {e: d for e, d in (other or {}).items() if d.get("size") == run_info["size"]}
     data = _clean({"test": spec.name, "title": spec.title, "size": run_info["size"],
                    "thesis_column": spec.thesis_column, "thesis_section": spec.thesis_section,
                    "metrics": metrics, "thesis": spec.thesis, "comparison": comp,
                    "thesis_table1_grades": TABLE1_GRADES.get(spec.thesis_column, {}),
                    "figures": figs, "run": run_info,
-                   "other_engines": cross_engine(spec, comp, other)})
+                   "other_engines": cross_engine(spec, run_info["size"], comp, other)})
     with atomic_path(resdir / "metrics.json") as tmp:
         Path(tmp).write_text(json.dumps(data, indent=2, default=_jdefault) + "\n")
     with atomic_path(resdir / "report.md") as tmp:

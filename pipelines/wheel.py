@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from .jsonio import clean as _clean, read_text as _read, write_json as _write_json
+from .run import PipelineError
 
 log = logging.getLogger("pipelines.wheel")
 ROOT = Path(__file__).resolve().parent.parent
@@ -65,10 +66,6 @@ SIZES = {
     "full": {"width_d": 1.5, "xhalf_rw": 1.6, "end_margin": 0.75},
     "small": {"width_d": 1.0, "xhalf_rw": 1.6, "end_margin": 0.12},
 }
-
-
-class PipelineError(RuntimeError):
-    pass
 
 
 # ------------------------------------------------------------------------------------------
