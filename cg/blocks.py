@@ -2,6 +2,8 @@
 particles and contacts within the kernel cutoff of it (a halo), and the block results are
 stitched.  Every field is a pointwise function of sums over contributors within the cutoff,
 so the stitched result equals the single-grid one to round-off (only summation order differs).
+A periodic frame is unfolded once into its images that reach the whole grid
+(:func:`cg.periodic.unfold`), and the blocks are cut from that non-periodic frame.
 """
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import numpy as np
 from .fields import FieldSet, coarse_grain
 from .frame import Frame
 from .grid import Grid
+from .periodic import describe, unfold
 
 
 def split_grid(grid: Grid, block) -> list:
@@ -41,6 +44,9 @@ def subframe(frame: Frame, bounds, halo: float, candidates=None, branches=None):
     lo = np.asarray(bounds)[:, 0] - halo
     hi = np.asarray(bounds)[:, 1] + halo
     X = frame.positions
+    if any(frame.periodic):
+        raise ValueError(f"{frame.source}: subframe takes non-periodic frames; unfold a periodic "
+                         "one first (cg.periodic.unfold)")
     if candidates is None:
         cp = np.arange(frame.n_particles)
         cc = np.arange(frame.n_contacts)
@@ -147,6 +153,10 @@ def coarse_grain_blocks(frame: Frame, grid: Grid, kernel, reference=None, fields
     elif not isinstance(kernel, Kernel):
         kernel = Gaussian(float(kernel))
     mmax = float(frame.masses.max(initial=0.0))
+    whole, extra = frame, {}
+    if any(frame.periodic):
+        frame, reference = unfold(frame, grid.bounds, kernel.cutoff, reference)
+        extra = describe(whole, frame)
     bins = _Bins(frame, grid, kernel.cutoff)
     # the reference positions of every particle, matched by id once (not once per block)
     X0 = None if reference is None else frame.positions - frame.displacements(reference)
@@ -184,8 +194,8 @@ def coarse_grain_blocks(frame: Frame, grid: Grid, kernel, reference=None, fields
             futs.append(client.submit(_block_task, sub, g, kernel, ref, fields, mmax, pure=False))
         for (sl, _), res in zip(blocks, client.gather(futs)):
             stitch(sl, res)
-    meta = dict(meta, grid=grid.as_dict(), n_particles=frame.n_particles,
-                n_contacts=frame.n_contacts, n_wall_contacts=frame.n_wall_contacts,
-                blocks=len(blocks), block=list(bsize))
+    meta = dict(meta, grid=grid.as_dict(), n_particles=whole.n_particles,
+                n_contacts=whole.n_contacts, n_wall_contacts=whole.n_wall_contacts,
+                blocks=len(blocks), block=list(bsize), **extra)
     return FieldSet(grid, meta, out)
 

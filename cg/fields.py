@@ -20,6 +20,10 @@ With φ_a = φ(x − X_a) and ψ_c the kernel integrated along contact c's segme
 
 Where ρ ≤ 1e-12 · max(m) φ(0) (outside every particle's cutoff) the ratio fields
 (velocity, displacement, gradients, kinetic stress, power) are NaN.
+
+A periodic frame (any ``frame.periodic``, Lees–Edwards boxes included) is first unfolded
+into the images of its particles and contact segments that reach the grid
+(:mod:`cg.periodic`); the sums above then run over those images.
 """
 from __future__ import annotations
 
@@ -27,7 +31,7 @@ import time as _time
 
 import numpy as np
 
-from . import _core
+from . import _core, periodic
 from .frame import Frame
 from .grid import Grid
 from .kernel import Gaussian, Kernel
@@ -118,6 +122,17 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     want = resolve_fields(fields, reference is not None, kernel)
     want_set = set(want)
     tm = timings if timings is not None else {}
+    meta = _meta(frame, grid, kernel, reference, want)
+    if any(frame.periodic):
+        # the images within the cutoff of the grid, as a non-periodic frame; the density floor
+        # stays the whole frame's
+        t0 = _time.perf_counter()
+        if _mass_max is None:
+            _mass_max = float(frame.masses.max(initial=0.0))
+        images, reference = periodic.unfold(frame, grid.bounds, kernel.cutoff, reference)
+        meta.update(periodic.describe(frame, images))
+        frame = images
+        tm["periodic"] = _time.perf_counter() - t0
 
     need_rho = bool(want_set - {"contact_stress", "boundary_force"}) or "pressure" in want_set
     need_p = bool(want_set & {"momentum", "velocity", "kinetic_stress", "stress", "pressure",
@@ -130,7 +145,7 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
 
     m = frame.masses
     V = frame.velocities
-    out = FieldSet(grid, _meta(frame, grid, kernel, reference, want))
+    out = FieldSet(grid, meta)
 
     # ---- particle loop: weights needing gradients first --------------------------
     cols, names = [], []

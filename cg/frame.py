@@ -52,6 +52,15 @@ class Frame:
     branches of periodic pairs).  Wall contact ``k`` presses particle
     ``wall_particle[k]`` with ``wall_force[k]`` (force on the particle) at
     ``wall_point[k]``.
+
+    ``box`` (3, 2) holds the lower/upper bounds, ``periodic`` the periodic axes.
+    ``lees_edwards = (flow_axis, gradient_axis, offset, velocity)`` makes the box a
+    sheared (Lees–Edwards) one: the image one box up the periodic ``gradient_axis``
+    sits at X + L_g e_g + offset e_f and moves with V + velocity e_f (e_f along the
+    periodic ``flow_axis``; axes 0, 1, 2 = x, y, z).  For simple shear v_f = γ̇ x_g,
+    velocity = γ̇ L_g and offset = γ L_g (LAMMPS' tilt factor); write velocity 0 for a
+    sheared box at rest.  The offset is the accumulated one (not wrapped into the box):
+    an image's displacement is U + n_g (offset − reference offset) e_f.
     """
 
     positions: np.ndarray
@@ -75,6 +84,7 @@ class Frame:
     walls: Optional[dict] = None              # engine wall table row(s) for this step
     source: str = "<memory>"                  # file(s) the frame was read from
     meta: dict = field(default_factory=dict)
+    lees_edwards: Optional[tuple] = None      # (flow_axis, gradient_axis, offset, velocity)
 
     def __post_init__(self):
         src = self.source
@@ -130,6 +140,10 @@ class Frame:
         if self.box is not None:
             self.box = np.asarray(self.box, dtype=np.float64).reshape(3, 2)
         self.periodic = tuple(bool(p) for p in self.periodic)
+        if len(self.periodic) != 3:
+            raise FrameError(f"{src}: periodic must hold 3 flags, got {len(self.periodic)}")
+        if self.lees_edwards is not None:
+            self.lees_edwards = _lees_edwards(self.lees_edwards, self.box, self.periodic, src)
 
     # ------------------------------------------------------------------
     @property
@@ -171,10 +185,94 @@ class Frame:
             raise FrameError(f"{self.source}: particle id {missing} is not in the reference frame "
                              f"({reference.source})")
         u = self.positions - reference.positions[order[k]]
-        # minimum image across periodic directions
+        # minimum image across periodic directions (in a Lees–Edwards box a particle that
+        # crossed the gradient face was shifted by the current offset, so the current
+        # lattice undoes it)
         if self.box is not None and any(self.periodic):
-            span = self.box[:, 1] - self.box[:, 0]
-            for a in range(3):
-                if self.periodic[a]:
-                    u[:, a] -= span[a] * np.round(u[:, a] / span[a])
+            u = self.minimum_image(u)
         return u
+
+    # ------------------------------------------------------------------
+    def lattice(self) -> np.ndarray:
+        """(3, 3) lattice vectors of the periodic box as rows a_0, a_1, a_2 (zero rows on
+        non-periodic axes): a_k = L_k e_k with L the box span, and in a Lees–Edwards box
+        a_g = L_g e_g + offset e_f.  A periodic frame is its particles and contacts repeated
+        at X + n·A for every integer n (n_k = 0 on non-periodic axes)."""
+        A = np.zeros((3, 3))
+        if not any(self.periodic):
+            return A
+        if self.box is None:
+            axes = "".join("xyz"[a] for a in range(3) if self.periodic[a])
+            raise FrameError(f"{self.source}: the frame is periodic in {axes} but has no box")
+        span = self.box[:, 1] - self.box[:, 0]
+        for a in range(3):
+            if self.periodic[a]:
+                if not (span[a] > 0 and np.isfinite(span[a])):
+                    raise FrameError(f"{self.source}: periodic axis {'xyz'[a]} has box span "
+                                     f"{span[a]!r}; it must be positive")
+                A[a, a] = span[a]
+        if self.lees_edwards is not None:
+            f, g, offset, _ = self.lees_edwards
+            A[g, f] = offset
+        return A
+
+    def axis_order(self) -> tuple:
+        """Periodic axes in the order lattice reductions take them: a Lees–Edwards gradient
+        axis first, since its lattice vector moves points along the flow axis too."""
+        order = (0, 1, 2)
+        if self.lees_edwards is not None:
+            g = self.lees_edwards[1]
+            order = (g,) + tuple(a for a in order if a != g)
+        return tuple(a for a in order if self.periodic[a])
+
+    def lattice_round(self, d):
+        """(d − n·A, n): the integer n that brings each periodic component of the vectors
+        d (m, 3) into [−L/2, L/2], axis by axis in :meth:`axis_order`."""
+        d = np.array(d, dtype=np.float64).reshape(-1, 3)
+        n = np.zeros(d.shape, np.int64)
+        if not any(self.periodic):
+            return d, n
+        A = self.lattice()
+        for a in self.axis_order():
+            k = np.round(d[:, a] / A[a, a])
+            d[:, a] -= A[a, a] * k
+            if self.lees_edwards is not None and a == self.lees_edwards[1]:
+                d[:, self.lees_edwards[0]] -= A[a, self.lees_edwards[0]] * k
+            n[:, a] = k
+        return d, n
+
+    def minimum_image(self, d) -> np.ndarray:
+        """The minimum image of the vectors d (m, 3) (see :meth:`lattice_round`): correct for
+        vectors shorter than half the box along every periodic axis."""
+        return self.lattice_round(d)[0]
+
+
+def _lees_edwards(le, box, periodic, src):
+    """Validated (flow_axis, gradient_axis, offset, velocity)."""
+    try:
+        items = tuple(le)
+    except TypeError:
+        items = None
+    if items is None or len(items) != 4:
+        raise FrameError(f"{src}: lees_edwards must be (flow_axis, gradient_axis, offset, "
+                         f"velocity), got {le!r}")
+    f, g, offset, vel = items
+    for name, a in (("flow_axis", f), ("gradient_axis", g)):
+        is_int = isinstance(a, (int, np.integer)) and not isinstance(a, (bool, np.bool_))
+        if not is_int or not 0 <= a <= 2:
+            raise FrameError(f"{src}: lees_edwards {name} must be 0, 1 or 2 (x, y, z), got {a!r}")
+    if f == g:
+        raise FrameError(f"{src}: lees_edwards flow and gradient axes are both {'xyz'[f]}")
+    try:
+        offset, vel = float(offset), float(vel)
+    except (TypeError, ValueError):
+        raise FrameError(f"{src}: lees_edwards offset and velocity must be numbers, "
+                         f"got {items[2]!r}, {items[3]!r}") from None
+    if not (np.isfinite(offset) and np.isfinite(vel)):
+        raise FrameError(f"{src}: lees_edwards offset and velocity must be finite")
+    if box is None:
+        raise FrameError(f"{src}: lees_edwards needs a box")
+    if not (periodic[f] and periodic[g]):
+        raise FrameError(f"{src}: lees_edwards needs periodic flow and gradient axes "
+                         f"({'xyz'[f]}, {'xyz'[g]}); periodic is {periodic}")
+    return int(f), int(g), offset, vel

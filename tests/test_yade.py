@@ -331,7 +331,13 @@ def test_live_periodic_branches_equal_getstress(tmp_path):
     V = f.meta["volume"]
     gs = f.meta["yade_getstress"]
     assert rel(love_weber(f) / V, gs) < 1e-12          # no walls: getStress is exact
-    s = integrated_contact_stress(f, Lucy(1.5 * f.mean_diameter()), factor=2) / V
+    # the fields of a periodic frame are periodic (images included): integrate over one cell
+    k = Lucy(1.5 * f.mean_diameter())
+    span = f.box[:, 1] - f.box[:, 0]
+    nv = np.ceil(span / (k.width / 3)).astype(int)
+    g = cg.Grid(f.box[:, 0], span / nv, nv)
+    s = cg.coarse_grain(f, g, k, fields=["contact_stress"])["contact_stress"]
+    s = s.sum(axis=(0, 1, 2)) * g.voxel_volume / V
     assert rel(s, gs) < 1e-6
     assert np.all(np.diag(gs) < 0)
     assert time.time() - t0 < 30
