@@ -30,8 +30,8 @@ MASS_FRACTIONS = (0.5, 0.3, 0.2)              # ... and their mass fractions
 PLATE_FACTOR = 1.3                            # plate half-size = 1.3 x largest box half-extent
 
 SIZE_DEFAULTS = {   # inc/size_small.in, inc/size_full.in
-    "small": dict(NPART=300, PHI0=0.30, NCUBE=5, DUMPEVERY=80, WALLEVERY=8, TGRAV=0.8),
-    "full": dict(NPART=24764, PHI0=0.30, NCUBE=25, DUMPEVERY=800, WALLEVERY=8, TGRAV=2.4),
+    "small": dict(NPART=300, PHI0=0.30, NCUBE=5, DUMPEVERY=80, WALLEVERY=8, TGRAV=0.8, TPROBE=0.6),
+    "full": dict(NPART=24764, PHI0=0.30, NCUBE=25, DUMPEVERY=800, WALLEVERY=8, TGRAV=2.4, TPROBE=2.0),
 }
 
 PARAMS = {}
@@ -270,6 +270,7 @@ class Run:
                 names = [f"{w}_{c}" for c in ("x", "y", "z", "vx", "vy", "vz", "fx", "fy", "fz")]
                 head += "  " + " ".join(names)
             self.wlog.write(head + "\n")
+            write_sim_params(self.post)
         self.n = 0
 
     def fix_wall_contacts(self):
@@ -427,6 +428,18 @@ def export_frame(path):
 def kinetic_energy():
     return sum(0.5 * b.state.mass * b.state.vel.squaredNorm() for b in O.bodies
                if b is not None and isinstance(b.shape, Sphere))
+
+
+def write_sim_params(post):
+    """post/sim_params.txt: "name value" lines of what this run used (the LIGGGHTS tests write
+    the same file, inc/params.in); pipelines/ reads dt, gravity and the materials from it."""
+    rows = [("engine", "yade"), ("dt", "%.17g" % O.dt), ("gravity", "%.17g" % PARAMS.get("G", 0.0)),
+            ("youngs_modulus_particle", E_PART), ("youngs_modulus_wall", E_WALL),
+            ("poisson_ratio", NU), ("restitution", E_REST), ("friction", 0.0)]
+    if "TPROBE" in PARAMS:
+        rows += [("probe_start", PARAMS["TPROBE"]), ("probe_force", PARAMS.get("FTOUCH", 0.1))]
+    with open(os.path.join(post, "sim_params.txt"), "w") as f:
+        f.writelines(f"{k} {v}\n" for k, v in rows)
 
 
 def write_run_json(outdir, **extra):

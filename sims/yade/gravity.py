@@ -3,9 +3,11 @@
 #
 #   sims/yade/run.sh gravity SIZE=small|full SAMPLE=random|cubic
 #
-# g = G = 9.81 m/s2 in -z acts on the particles only (NewtonIntegrator.gravity); the six walls
+# g = G = 9.81 m/s2 in -z acts on the particles only (NewtonIntegrator.gravity); the walls
 # are static.  The packing settles until it comes to rest; the run lasts TGRAV (full 2.4 s,
-# small 0.8 s).  Outputs as iso.py.  NOTE: the exported per-particle 'force' is the contact
+# small 0.8 s).  From TPROBE on the top wall is the thesis' probe (A.4.6), as in in.gravity:
+# it comes down at the gap to the highest sphere top over TAUPROBE, clipped to [VMIN, VPROBE],
+# while the packing pushes it with less than FTOUCH = 0.1 N.  Outputs as iso.py.  NOTE: the exported per-particle 'force' is the contact
 # force sum only (YADE adds gravity in the integrator), unlike LIGGGHTS' dumped f which
 # includes m g.
 import math
@@ -25,7 +27,23 @@ OUT, SAMPLEDIR = C.load_test("gravity")
 C.engines(gravity=G)
 L0 = C.box_lengths()
 nsteps = int(math.ceil(TGRAV / O.dt - 1e-9))
-run = C.Run(OUT, DUMPEVERY, WALLEVERY)
+TPROBE = size_par("TPROBE")
+VPROBE, VMIN, TAUPROBE, FTOUCH = par("VPROBE", 0.1), par("VMIN", 0.002), par("TAUPROBE", 0.02), \
+    par("FTOUCH", 0.1)
+SPHERES = [b.id for b in O.bodies if isinstance(b.shape, Sphere)]
+
+
+def control(run):
+    """Top wall (body 5) as the probe: stops while the packing pushes it with FTOUCH or more."""
+    st = O.bodies[5].state
+    v = 0.0
+    if O.time >= TPROBE and O.forces.f(5)[2] < FTOUCH:
+        ztop = max(O.bodies[i].state.pos[2] + O.bodies[i].shape.radius for i in SPHERES)
+        v = min(max((st.pos[2] - ztop) / TAUPROBE, VMIN), VPROBE)
+    st.vel = Vector3(0, 0, -v)
+
+
+run = C.Run(OUT, DUMPEVERY, WALLEVERY, control=control)
 log(f"TEST gravity: g = {G}, {TGRAV} s = {nsteps} steps, L0 = {L0[0]:.6f} {L0[1]:.6f} {L0[2]:.6f}")
 t0 = time.time()
 C.run_steps(nsteps + 1, 10 * DUMPEVERY, lambda: C.report_line("gravity"))
