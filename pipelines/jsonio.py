@@ -53,3 +53,23 @@ def read_text(p):
         return Path(p).read_text().strip()
     except OSError:
         return None
+
+
+def code_version(root=None) -> dict:
+    """The commit of the code that ran and whether its tracked files differed from it
+    (``{"commit": None}`` outside a git checkout)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent if root is None else Path(root)
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
+                              timeout=30)
+    try:
+        head = git("rev-parse", "HEAD")
+        if head.returncode != 0:
+            return {"commit": None}
+        dirty = git("status", "--porcelain", "--untracked-files=no").stdout.strip() != ""
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None}
+    return {"commit": head.stdout.strip(), "dirty": dirty}

@@ -41,13 +41,13 @@ from pathlib import Path
 
 import numpy as np
 
+from . import simparams
 from .config import DUMPEVERY_FULL, N_VOXELS, TESTS, THICKNESS, WIDTH_D
-from .jsonio import read_text as _read, write_json as _write_json
+from .jsonio import code_version, read_text as _read, write_json as _write_json
 
 log = logging.getLogger("pipelines")
 ROOT = Path(__file__).resolve().parent.parent
 RUN_SH = ROOT / "sims" / "liggghts" / "run.sh"
-DT = 5e-5                      # sims/liggghts/inc/materials.in, sims/yade/common.py
 
 
 @dataclass(frozen=True)
@@ -195,7 +195,7 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
     done = {"settings": settings, "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "wall_clock_s": round(wall, 1), "runtime_txt": _read(rundir / "runtime.txt"),
             "command": cmd, "sample": str(sample_dir),
-            "sample_stamp": _stamp(sample_file)}
+            "sample_stamp": _stamp(sample_file), "code": code_version()}
     _write_json(marker, done)
     log.info("simulation: done in %.1f s (%s)", wall, done["runtime_txt"])
     return done
@@ -253,17 +253,27 @@ def list_run_steps(rundir: Path, engine="liggghts"):
     return io.list_steps(_globs(rundir)[0])
 
 
-def iter_run_frames(rundir: Path, steps, engine="liggghts", wall_log=None, contacts=True):
-    """Frames of a run (lazily) as :class:`cg.Frame`, whichever engine wrote them."""
+def run_params(rundir: Path) -> dict:
+    """The run's own parameters (post/sim_params.txt: dt, gravity, materials)."""
+    try:
+        return simparams.read(rundir)
+    except simparams.SimParamsError as e:
+        raise PipelineError(str(e)) from None
+
+
+def iter_run_frames(rundir: Path, steps, engine="liggghts", wall_log=None, contacts=True, dt=None):
+    """Frames of a run (lazily) as :class:`cg.Frame`, whichever engine wrote them; ``dt``
+    defaults to the run's own time step."""
     from cg import io
 
+    dt = run_params(rundir)["dt"] if dt is None else dt
     if engine == "yade":
-        return io.yade.iter_frames(str(rundir / "post" / "frame_*.npz"), dt=DT, steps=steps,
+        return io.yade.iter_frames(str(rundir / "post" / "frame_*.npz"), dt=dt, steps=steps,
                                    wall_log=wall_log)
     parts, cont, walls, _ = _globs(rundir)
     if not contacts:
-        return io.iter_frames(parts, dt=DT, steps=steps)
-    return io.iter_frames(parts, cont, walls, dt=DT, steps=steps, wall_log=wall_log)
+        return io.iter_frames(parts, dt=dt, steps=steps)
+    return io.iter_frames(parts, cont, walls, dt=dt, steps=steps, wall_log=wall_log)
 
 
 def cg_setup(rundir: Path, size, width_d=None, engine="liggghts"):
@@ -283,14 +293,16 @@ def cg_setup(rundir: Path, size, width_d=None, engine="liggghts"):
     if not steps:
         raise PipelineError(f"{rundir}/post: no particle dumps")
     wall_log = io.read_wall_log(wlog)
-    first = next(iter_run_frames(rundir, [steps[0]], engine, wall_log))
+    params = run_params(rundir)
+    first = next(iter_run_frames(rundir, [steps[0]], engine, wall_log, dt=params["dt"]))
     d = first.mean_diameter()
     wd = WIDTH_D[size] if width_d is None else float(width_d)
     R = wd * d
     center = ref.box_center(wall_log)[0]
     grid = Grid.slab(center, R / 2, n=N_VOXELS, thickness=THICKNESS, plane="xz")
     return {"steps": steps, "wall_log": wall_log, "first": first, "d": d, "width_d": wd,
-            "kernel": Gaussian(R), "grid": grid, "engine": engine}
+            "kernel": Gaussian(R), "grid": grid, "engine": engine, "params": params,
+            "dt": params["dt"]}
 
 
 def series_spec(rundir: Path, vtkdir: Path, setup):
@@ -302,7 +314,7 @@ def series_spec(rundir: Path, vtkdir: Path, setup):
     parts, cont, walls, wlog = _globs(rundir)
     if engine == "yade":
         parts, cont, walls = str(rundir / "post" / "frame_*.npz"), None, None
-    return SeriesSpec(particles=parts, contacts=cont, walls=walls, wall_log=wlog, dt=DT,
+    return SeriesSpec(particles=parts, contacts=cont, walls=walls, wall_log=wlog, dt=setup["dt"],
                       reference_step=int(setup["first"].step), kernel=setup["kernel"].as_dict(),
                       grid=setup["grid"].as_dict(), fields=list(WRITE_FIELDS), out=str(vtkdir),
                       basename="cg", engine=engine, formats=["vti"])
@@ -356,7 +368,7 @@ def coarse_grain_series(rundir: Path, vtkdir: Path, setup, sim_id, force=False, 
     elif todo:
         index = {s: k for k, s in todo}
         frames = iter_run_frames(rundir, list(index), setup.get("engine", "liggghts"),
-                                 setup["wall_log"])
+                                 setup["wall_log"], dt=setup["dt"])
         with writer:
             for frame in tqdm(frames, total=len(todo), unit="frame", disable=quiet,
                               desc="coarse graining"):
@@ -386,9 +398,13 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
     wl = setup["wall_log"]
     first = setup["first"]
     d = setup["d"]
+    params = setup["params"]
+    if spec.kind == "gravity" and not params["gravity"] > 0:
+        raise PipelineError(f"{simparams.path(rundir)}: gravity test run with gravity "
+                            f"{params['gravity']:g}")
     ctx = analysis.Context(spec=spec, size=size, wall_log=wl, total_mass=float(first.masses.sum()),
                            mean_diameter=d, mean_radius=d / 2, width=setup["kernel"].width,
-                           grid=setup["grid"], gravity=9.81 if spec.kind == "gravity" else 0.0)
+                           grid=setup["grid"], gravity=params["gravity"], dt=params["dt"])
     shear_txt = rundir / "post" / "shear.txt"
     if spec.kind == "shear":
         if not shear_txt.is_file():
@@ -396,7 +412,8 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
         ctx.shear_log = io.read_wall_log(shear_txt)
     ctx.first_particles = _particles(first)
     engine = setup.get("engine", "liggghts")
-    last = next(iter_run_frames(rundir, [setup["steps"][-1]], engine, contacts=False))
+    last = next(iter_run_frames(rundir, [setup["steps"][-1]], engine, contacts=False,
+                                dt=params["dt"]))
     ctx.last_particles = _particles(last)
 
     ke = thermo_kinetic_energy(rundir / "screen.txt")
@@ -419,6 +436,8 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
         "voxel_m": setup["grid"].spacing[0], "grid_shape": list(setup["grid"].shape),
         "box_initial_m": ref.box_lengths(wl)[0].tolist(), "box_final_m": ref.box_lengths(wl)[-1].tolist(),
         "t_end_s": float(np.asarray(wl["time"])[-1]), "simulation": sim_info, "timings": timings,
+        "sim_params": params, "code": code_version(),
+        "analysed": time.strftime("%Y-%m-%dT%H:%M:%S"),
         **info,
     }
     if ke is not None:

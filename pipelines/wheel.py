@@ -42,14 +42,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .jsonio import clean as _clean, read_text as _read, write_json as _write_json
+from . import simparams
+from .jsonio import clean as _clean, code_version, read_text as _read, write_json as _write_json
 from .run import PipelineError
 
 log = logging.getLogger("pipelines.wheel")
 ROOT = Path(__file__).resolve().parent.parent
 SIMDIR = ROOT / "sims" / "liggghts"
 RUN_WHEEL = SIMDIR / "run_wheel.sh"
-DT = 5e-5                                  # sims/liggghts/inc/soil_materials.in
 TYRE_MESH = 5                              # wall-contact mesh index of the tyre (in.wheel)
 SIM_MARKER = "pipeline_sim.json"
 WRITE_FIELDS = ("density", "velocity", "volume_fraction", "displacement", "stress", "pressure",
@@ -190,12 +190,18 @@ class Setup:
         if not self.steps or self.steps[0] != 0:
             raise PipelineError(f"{post}: no particle dump at step 0 (the reference frame)")
         self.v = read_size_vars(size, vars_)
+        try:
+            self.params = simparams.read(self.rundir, required=("dt", "gravity", "load_target", "scale",
+                                                               "friction_tyre"))
+        except simparams.SimParamsError as e:
+            raise PipelineError(str(e)) from None
+        self.dt = self.params["dt"]
         self.geo = read_include_vars(self.rundir / "meshes" / "wheel.in")
         self.size = size
         cfg = SIZES[size]
         self.width_d = float(width_d or cfg["width_d"])
         self.end_margin = float(cfg["end_margin"] if end_margin is None else end_margin)
-        self.ref = next(iter_frames(self.globs[0], steps=[0], dt=DT))
+        self.ref = next(iter_frames(self.globs[0], steps=[0], dt=self.dt))
         self.d = float(self.ref.mean_diameter())
         self.kernel = Gaussian(self.width_d * self.d)
         R = self.kernel.width
@@ -240,7 +246,7 @@ class Setup:
                 self.grid_yz0.moved(center=(xw, self.yc, self.zc)))
 
     def in_window(self, step):
-        t = step * DT
+        t = step * self.dt
         xw, _ = self.wheel_at(step)
         steady = t >= float(self.v["TLOAD"]) + float(self.v["TRAMP"])
         return bool(steady and xw >= self.x_lo + self.end_margin and xw <= self.x_hi - self.end_margin)
@@ -317,7 +323,7 @@ def coarse_grain_run(setup: Setup, vtkdir: Path, force=False, quiet=False):
         bar = tqdm(total=len(setup.steps), unit="frame", disable=quiet, desc="CG wheel")
     except ImportError:  # pragma: no cover
         bar = None
-    for k, fr in enumerate(iter_frames(*setup.globs, dt=DT)):
+    for k, fr in enumerate(iter_frames(*setup.globs, dt=setup.dt)):
         step = int(fr.step)
         gxz, gyz = setup.grids(step)
         xw, zw = setup.wheel_at(step)
@@ -398,15 +404,13 @@ def analyse(setup: Setup, cg):
     win = [r for r in rec if r["in_window"]]
     wl = setup.wlog
     steps_w = np.array([r["step"] for r in win])
-    t_lo, t_hi = steps_w.min() * DT, steps_w.max() * DT
+    t_lo, t_hi = steps_w.min() * setup.dt, steps_w.max() * setup.dt
     m_log = (wl["time"] >= t_lo) & (wl["time"] <= t_hi)
-    load_target = 3600.0 * 9.81 / 4 * (setup.RW / 0.75) ** 2
-    if "VMASS" in setup.v or "NWHEELS" in setup.v:   # pragma: no cover - overrides
-        load_target = float(setup.v.get("VMASS", 3600)) * 9.81 / float(setup.v.get("NWHEELS", 4)) \
-            * (setup.RW / 0.75) ** 2
+    load_target = setup.params["load_target"]       # what in.wheel controlled on
     Fz = float(np.mean(wl["Fz"][m_log]))
     wheel = {
-        "load_target_N": load_target, "scale": setup.RW / 0.75,
+        "load_target_N": load_target, "scale": setup.params["scale"],
+        "vehicle_mass_kg": setup.params.get("vehicle_mass"), "n_wheels": setup.params.get("n_wheels"),
         "Fz_mean_N": Fz, "Fz_sd_N": float(np.std(wl["Fz"][m_log])),
         "Fx_mean_N": float(np.mean(wl["Fx"][m_log])), "Ty_mean_Nm": float(np.mean(wl["Ty"][m_log])),
         "sinkage_mean_m": float(np.mean(wl["sinkage"][m_log])),
@@ -427,10 +431,6 @@ def analyse(setup: Setup, cg):
              "z_interface_m": z_int,
              "z_tips_m": float(np.mean([r["z_wheel"] for r in win])) - setup.RW,
              "area_at_thesis_scale_m2": A / (setup.RW / 0.75) ** 2, "thesis_estimate_B_m2": THESIS_B}
-    # centring of the moving grids
-    dx = np.array([[r["grid_xz_center_x"] - r["x_wheel"], r["grid_yz_center_x"] - r["x_wheel"]] for r in rec])
-    centring = {"max_abs_dx_m": float(np.max(np.abs(dx))), "frames": len(rec)}
-
     # σ_zz profile under the wheel
     z = setup.grid_xz0.axis(2)
     prof_yz = np.nanmean([p["yz"] for p in cg["profile_frames"]], axis=0)
@@ -463,7 +463,7 @@ def analyse(setup: Setup, cg):
                     "sigma_zz_xz_Pa": prof_xz, "sigma_zz_bed_before_Pa": prof0,
                     "in_interval": inter},
     }
-    return {"wheel": wheel, "patch": patch, "centring": centring, "halfspace": halfspace, "checks": checks}
+    return {"wheel": wheel, "patch": patch, "halfspace": halfspace, "checks": checks}
 
 
 def _agreement(cg_prof, ana, m, p, area, factor):
@@ -512,7 +512,7 @@ def reference_profile(setup: Setup, cg):
     from cg.fields import coarse_grain
     from cg.io import iter_frames
 
-    fr0 = next(iter_frames(*setup.globs, steps=[0], dt=DT))
+    fr0 = next(iter_frames(*setup.globs, steps=[0], dt=setup.dt))
     profs = []
     xs = [r["x_wheel"] for r in cg["records"] if r["in_window"]]
     for xw in np.linspace(min(xs), max(xs), 5):
@@ -712,8 +712,9 @@ def render_report(data):
              f"{r['bin_m'][1]:.3g} m, surface at z = {r['z_surface_m']:.4g} m (packing fraction {r['packing_fraction']:.3f}); "
              f"pre-stressed to {r['pbed_Pa']:.3g} Pa, unloaded, settled under gravity |")
     L.append(f"| tyre | R = {r['RW']:.4g} m (scale {w['scale']:.3g} of the thesis' 0.75 m), width {r['WW']:.4g} m, "
-             f"{r['NLUG']} lugs of {r['TREAD']:.3g} m, friction 0.6 |")
-    L.append(f"| load | target {w['load_target_N']:.4g} N (3600 kg / 4 wheels × scale²); mean F_z in window "
+             f"{r['NLUG']} lugs of {r['TREAD']:.3g} m, friction {r['sim_params']['friction_tyre']:g} |")
+    L.append(f"| load | target {w['load_target_N']:.4g} N ({w['vehicle_mass_kg']:g} kg / {w['n_wheels']:g} wheels "
+             f"× scale²); mean F_z in window "
              f"{w['Fz_mean_N']:.4g} ± {w['Fz_sd_N']:.3g} N |")
     L.append(f"| drive | V = {w['speed_m_s']} m/s, slip {w['slip']}; mean traction F_x = {w['Fx_mean_N']:.4g} N "
              f"(F_x/F_z = {w['traction_ratio']:.3f}), torque T_y = {w['Ty_mean_Nm']:.4g} N m |")
@@ -724,7 +725,7 @@ def render_report(data):
              f"at thesis scale {pa['area_at_thesis_scale_m2']:.3g} m² (thesis estimate B = 0.23 m²) |")
     L.append(f"| CG | Gaussian R = {cgs['width_d']} d = {cgs['kernel']['width']:.4g} m (d = {cgs['mean_diameter_m']:.4g} m), "
              f"voxel {cgs['voxel_m']:.4g} m; xz grid {cgs['grid_xz']['shape']}, yz grid {cgs['grid_yz']['shape']}, "
-             f"horizontally centred on the wheel every frame (max offset {m['centring']['max_abs_dx_m']:.2g} m); "
+             f"horizontally centred on the wheel every frame; "
              f"displacement reference = step 0 (settled bed, wheel at rest) |")
     L.append(f"| averaging | {w['frames_in_window']} frames, t = {w['window_time_s'][0]:.3f}–{w['window_time_s'][1]:.3f} s, "
              f"wheel at x = {w['window_x_m'][0]:.3f}–{w['window_x_m'][1]:.3f} m (≥ {cgs['end_margin_m']} m from the bin ends, at full speed) |")
@@ -750,8 +751,6 @@ def render_report(data):
         L += ["", f"With the bed's own stress before the wheel (step 0, mostly gravity) subtracted, area B: mean "
                   f"relative error {_pct(inc['mean_rel_error'])}, RMS / p {_pct(inc['rms_error_over_p'])}."]
     L += ["", "## Checks", "",
-          f"- moving grids centred on the wheel: max |x_grid − x_wheel| = {m['centring']['max_abs_dx_m']:.2g} m over "
-          f"{m['centring']['frames']} frames",
           f"- σ_zz under the wheel compressive in the interval: {ch['compressive']}; decays with depth: "
           f"{ch.get('decays')} (from {ch.get('top_Pa', float('nan')) / 1e3:.3g} kPa to "
           f"{ch.get('bottom_Pa', float('nan')) / 1e3:.3g} kPa, rank correlation of |σ_zz| with depth "
@@ -811,7 +810,8 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
         "NLUG": int(setup.v["NLUG"]), "bed_runtime": sim.get("bed_runtime"),
         "wheel_runtime": sim.get("wheel_runtime"), "bed_seconds": _seconds(sim.get("bed_runtime")),
         "wheel_seconds": _seconds(sim.get("wheel_runtime")), "cg_seconds": cg["cg_seconds"],
-        "frames": len(cg["records"]), "vars": vars_ or "",
+        "frames": len(cg["records"]), "vars": vars_ or "", "sim_params": setup.params,
+        "code": code_version(), "analysed": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
     data = {"test": "wheel", "run": run_info, "cg": setup.as_dict(), "metrics": res,
             "frames": cg["records"], "figures": figs, "vtk": {"xz": str(vtkdir / "xz" / "cg.pvd"),
