@@ -38,6 +38,7 @@ class Context:
     width: float                # kernel width R
     grid: object
     gravity: float = 0.0
+    dt: float = None            # the run's time step (post/sim_params.txt)
     shear_log: dict | None = None
     first_particles: dict | None = None    # positions, radii, ids of the reference frame
     last_particles: dict | None = None     # same, last frame
@@ -81,7 +82,9 @@ def load_series(writer, ctx: Context, select_times=()):
     steps, slices = [], {}
     for pos, (k, t) in enumerate(frames):
         g, f, meta = read_vti(writer.path(k, "vti"))
-        steps.append(int(meta.get("step", round(t / 5e-5))))
+        if "step" not in meta and not ctx.dt:
+            raise RuntimeError(f"{writer.path(k, 'vti')}: no step in the frame's metadata")
+        steps.append(int(meta["step"]) if "step" in meta else int(round(t / ctx.dt)))
         row = ref.rows_at_steps(wl, [steps[-1]])[0]
         c = ref.box_center(wl)[row]
         L = ref.box_lengths(wl)[row]
@@ -222,8 +225,8 @@ def _iso(ctx, s):
     t = s.time
     m = {}
     m["rho"] = M.series_error(t, cg["rho"], R["rho"], t_from, t_to)
-    m["P"] = M.series_error(t, cg["P"], R["P"], t_from, t_to)
-    m["P_mean_stress"] = M.series_error(t, cg["P"], R["P_mean_stress"], t_from, t_to)
+    # P_CG = −tr σ/3 against −tr σ of the walls /3 (A.4.1's ΣF/ΣA is the same for a cube)
+    m["P"] = M.series_error(t, cg["P"], R["P_mean_stress"], t_from, t_to)
     for i, c in enumerate("xyz"):
         m[f"sigma_{c}{c}"] = M.series_error(t, cg["sigma_ii"][:, i], R["p_axis"][:, i], t_from, t_to)
     m["tr_eps"] = M.series_error(t, cg["tr_eps"], R["tr_eps"], t_from, t_to)
@@ -326,26 +329,37 @@ def _gravity(ctx, s):
     m["P_t"] = {"mean_abs": float(abs(e_end)), "std_abs": None, "bias": float(e_end), "n": 1,
                 "z_probe": z_p, "t": float(t[-1]), "P_cg": float(P_t_cg[-1]), "P_ana": P_t_ana,
                 "last_quarter": M.stats(M.rel_error(P_t_cg[late], P_t_ana))}
-    # u_z of the top layer (thesis A.4.6: the top wall's travel = the top layer's)
+    # u_z of the top layer against the top wall's travel (thesis A.4.6: the probe wall comes
+    # down after the relaxation, stops on the top layer and follows it; its travel is the
+    # engine's measure of the layer's settlement, independent of the CG input)
     prof_u = None
+    uz = band_profile(sl["displacement"][..., 2], 2, c, L, x=s.x, z=s.z)
+    ok = np.isfinite(uz)
+    probe = probe_travel(wl, s.step[k])
+    if probe is not None and ok.any():
+        z_layer = probe["z_wall"] - ctx.mean_radius        # centres of the top layer
+        u_cg = float(np.interp(z_layer, s.z[ok], uz[ok]))
+        e = M.rel_error(u_cg, probe["travel"])
+        m["u_z_top"] = {"mean_abs": float(abs(e)), "std_abs": None, "bias": float(e), "n": 1,
+                        "u_ref": probe["travel"], "u_cg": u_cg, "abs_error": u_cg - probe["travel"],
+                        "z_layer": z_layer, "reference": "top wall travel (probe)", **probe}
+        prof_u = {"z": s.z, "cg": uz, "z_layer": z_layer, "u_ref": probe["travel"]}
+    # consistency check, not a result: the same field against the mean displacement of the
+    # top-layer particles it was built from
     fp = ctx.first_particles
-    if fp is not None and lp is not None:
+    if fp is not None and lp is not None and ok.any():
         z0 = fp["positions"][:, 2]
         top = z0 > z0.max() - ctx.mean_radius
-        ids_top = fp["ids"][top]
         o = np.argsort(lp["ids"])
-        kk = o[np.searchsorted(lp["ids"][o], ids_top)]
-        k0 = np.nonzero(top)[0]
-        u_ref = float(np.mean(lp["positions"][kk, 2] - fp["positions"][k0, 2]))
-        z_layer = float(np.mean(lp["positions"][kk, 2]))
-        uz = band_profile(sl["displacement"][..., 2], 2, c, L, x=s.x, z=s.z)
-        ok = np.isfinite(uz)
-        u_cg = float(np.interp(z_layer, s.z[ok], uz[ok]))
-        e = M.rel_error(u_cg, u_ref)
-        m["u_z_top"] = {"mean_abs": float(abs(e)), "std_abs": None, "bias": float(e), "n": 1,
-                        "u_ref": u_ref, "u_cg": u_cg, "abs_error": u_cg - u_ref, "z_layer": z_layer,
-                        "n_top_particles": int(top.sum())}
-        prof_u = {"z": s.z, "cg": uz, "z_layer": z_layer, "u_ref": u_ref}
+        kk = o[np.searchsorted(lp["ids"][o], fp["ids"][top])]
+        u_p = float(np.mean(lp["positions"][kk, 2] - z0[top]))
+        z_pl = float(np.mean(lp["positions"][kk, 2]))
+        u_cg = float(np.interp(z_pl, s.z[ok], uz[ok]))
+        m["u_z_top_particles"] = {"u_particles": u_p, "u_cg": u_cg, "z_layer": z_pl,
+                                  "rel_diff": float(M.rel_error(u_cg, u_p)),
+                                  "n_top_particles": int(top.sum()),
+                                  "note": "consistency check: CG u_z vs the mean displacement of "
+                                          "the particles it averages"}
     info = {"z_top": z_top, "p_top": p_top, "rho": rho, "z_probe": z_p, "t_end": float(t[-1])}
     plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx),
             "Pz": {"z": s.z, "cg": P_cg, "szz": szz_cg, "ana": P_ana, "err": err, "lo": zlo,
@@ -353,6 +367,24 @@ def _gravity(ctx, s):
             "Pt": {"t": t, "cg": P_t_cg, "ana": P_t_ana, "z": z_p}, "uz": prof_u,
             "sigma": s.avg["sigma"], "eps": s.avg["eps"], "window": (None, None)}
     return m, info, plot
+
+
+def probe_travel(wl, step, rtol=1e-9):
+    """Travel of the top wall (zhi) from the start to the log row of ``step``, when it acted as
+    the probe: it came down and rests on the packing (at rest in that row, pushed by the
+    packing).  None when it never moved (the packing still pressed it) or is still moving."""
+    rows = ref.rows_at_steps(wl, [step])[0]
+    z = np.asarray(wl["zhi_z"], float)
+    v = np.asarray(wl["zhi_vz"], float)
+    f = np.asarray(wl["zhi_fz"], float)
+    travel = float(z[rows] - z[0])
+    if not travel < -rtol * abs(z[0] - np.asarray(wl["zlo_z"], float)[0]):
+        return None
+    if v[rows] != 0.0 or not f[rows] > 0.0:
+        return None
+    moving = np.nonzero(v[: rows + 1] != 0.0)[0]
+    return {"travel": travel, "z_wall": float(z[rows]), "force_N": float(f[rows]),
+            "t_probe_start": float(np.asarray(wl["time"], float)[moving[0]])}
 
 
 def _probe(s, ctx, k, z_p):
@@ -378,7 +410,7 @@ def _triax(ctx, s):
                                                  t_from, t_to)
     m["tr_eps"] = M.series_error(t, cg["tr_eps"], R["tr_eps"], t_from, t_to)
     m["tr_eps_eulerian"] = M.series_error(t, cg["tr_eps"], R["tr_eps_eulerian"], t_from, t_to)
-    m["P_mean_stress"] = M.series_error(t, cg["P"], R["P_mean_stress"], t_from, t_to)
+    m["P"] = M.series_error(t, cg["P"], R["P_mean_stress"], t_from, t_to)
     for i, c in enumerate("xyz"):
         m[f"sigma_{c}{c}"] = M.series_error(t, cg["sigma_ii"][:, i], R["p_axis"][:, i], t_from, t_to)
     info = {"phases": ph, "window": [t_from, t_to]}

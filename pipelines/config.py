@@ -111,8 +111,7 @@ TABLE1_GRADES = {
 # what each metric key means (report rows)
 QUANTITY_LABELS = {
     "rho": "ρ_CG vs M/V (wall box)",
-    "P": "P_CG vs Σ|F_wall| / Σ A (A.4.1)",
-    "P_mean_stress": "P_CG vs (p_x+p_y+p_z)/3",
+    "P": "P_CG vs (p_x+p_y+p_z)/3 of the walls (A.4.1 for a cube)",
     "sigma_xx": "−σ_xx,CG vs (p_xlo+p_xhi)/2",
     "sigma_yy": "−σ_yy,CG vs (p_ylo+p_yhi)/2",
     "sigma_zz": "−σ_zz,CG vs (p_zlo+p_zhi)/2",
@@ -127,7 +126,7 @@ QUANTITY_LABELS = {
     "P_z": "P_CG(z) vs p_top + ρ g (z_top − z) (Eq. 15)",
     "P_t": "P_CG(z_probe) vs Eq. (15) at the end",
     "sigma_zz_z": "−σ_zz,CG(z) vs vertical force balance",
-    "u_z_top": "u_z,CG at the top layer vs top-layer particle travel",
+    "u_z_top": "u_z,CG at the top layer vs the top wall's travel (probe, A.4.6)",
     "eps_xx": "ε_xx,CG vs (L−L0)/L0",
     "eps_yy": "ε_yy,CG vs (L−L0)/L0",
     "eps_zz": "ε_zz,CG vs (L−L0)/L0",

@@ -333,13 +333,13 @@ def make_figures(spec, ctx, series, plot, info, sel, outdir):
             fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
             ax.plot(u["z"], u["cg"], "o-", ms=3, color="C3", label="u_z,CG(z)")
             ax.axvline(u["z_layer"], color="0.5", ls="--", label="top layer")
-            ax.axhline(u["u_ref"], color="C0", label="top-layer travel (particles)")
+            ax.axhline(u["u_ref"], color="C0", label="top wall travel (probe)")
             ax.set_xlabel("z (m)")
             ax.set_ylabel("u_z (m)")
             ax.set_xlim(pz["lo"] - 0.1 * (pz["hi"] - pz["lo"]), pz["hi"] + 0.1 * (pz["hi"] - pz["lo"]))
             ax.legend(fontsize=8)
             ax.grid(alpha=0.3)
-            add(f"{num['uz']}_displacement_z.png", "u_z,CG(z) and the top layer's travel", fig)
+            add(f"{num['uz']}_displacement_z.png", "u_z,CG(z) and the top wall's travel", fig)
     elif kind == "triax":
         fig, axs = plt.subplots(1, 3, figsize=(14, 3.6), layout="constrained")
         for i, c in enumerate("xyz"):

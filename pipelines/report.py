@@ -10,19 +10,19 @@ import numpy as np
 
 from cg.vtk import atomic_path
 
-from .config import QUANTITY_LABELS, TABLE1_GRADES
+from . import simparams
+from .config import QUANTITY_LABELS, REGION_FRAC, TABLE1_GRADES
 from .jsonio import clean as _clean, jdefault as _jdefault
 
 # metric keys reported per kind, in order (headline first); all have mean_abs ± std_abs
 ROWS = {
     "iso": ["rho", "P", "tr_eps", "tr_eps_rate", "S", "u_x", "v_x", "boundary_distance_r",
-            "tr_eps_eulerian", "tr_eps_rate_a42", "P_mean_stress", "sigma_xx", "sigma_yy",
-            "sigma_zz"],
+            "tr_eps_eulerian", "tr_eps_rate_a42", "sigma_xx", "sigma_yy", "sigma_zz"],
     "gravity": ["P_z", "P_t", "u_z_top", "sigma_zz_z"],
     # (triax tr ε crosses zero, so its relative error is meaningless: metrics.json only;
     #  shear S: the wall power is tiny and S_CG is noise, metrics.json only)
     "triax": ["eps_xx", "eps_yy", "eps_zz", "eps_xx_eulerian", "eps_yy_eulerian",
-              "eps_zz_eulerian", "P_mean_stress", "sigma_xx", "sigma_yy", "sigma_zz"],
+              "eps_zz_eulerian", "P", "sigma_xx", "sigma_yy", "sigma_zz"],
     "shear": ["eps_xz", "u_x_z"],
 }
 
@@ -38,12 +38,28 @@ def headline(m):
     return None, None
 
 
-def verdict(ours, thesis):
+VERDICTS = ("better", "within spread", "worse")
+
+
+def verdict(ours, thesis, ours_sd=None, thesis_sd=None):
+    """Our mean error against the thesis': "within spread" when they differ by less than the
+    larger of the two standard deviations (neither is distinguishable from the other), else
+    "better" or "worse"; "—" without a thesis number."""
     if ours is None or thesis is None:
         return "—"
-    if math.isclose(ours, thesis, rel_tol=1e-9):
-        return "same"
+    spread = max([sd for sd in (ours_sd, thesis_sd) if sd is not None], default=0.0)
+    if abs(ours - thesis) <= spread or math.isclose(ours, thesis, rel_tol=1e-9):
+        return "within spread"
     return "better" if ours < thesis else "worse"
+
+
+def count_verdicts(rows, key="verdict"):
+    """{"better": n, "within spread": n, "worse": n} over rows with a thesis number."""
+    out = dict.fromkeys(VERDICTS, 0)
+    for r in rows:
+        if r.get(key) in out:
+            out[r[key]] += 1
+    return out
 
 
 def comparison(spec, metrics):
@@ -58,7 +74,7 @@ def comparison(spec, metrics):
                      "ours_std": ours_sd, "n": metrics[key].get("n"),
                      "thesis_mean": th_mean, "thesis_std": th["std_abs"] if th else None,
                      "thesis_window": th["window"] if th else None,
-                     "verdict": verdict(ours, th_mean)})
+                     "verdict": verdict(ours, th_mean, ours_sd, th["std_abs"] if th else None)})
     return rows
 
 
@@ -138,7 +154,8 @@ def render(spec, data):
     L.append(f"| grid | {' × '.join(map(str, r['grid_shape']))} voxels, L = R/2 = {r['voxel_m']:.4g} m, "
              f"xz-plane through the box centre |")
     L.append(f"| frames | {r['n_frames']} (every dump), t_end = {r['t_end_s']:.4g} s |")
-    L.append(f"| central region | middle 50 % of the box in x and z, middle y-layer (the thesis' black square) |")
+    L.append(f"| central region | middle {100 * REGION_FRAC:g} % of the box in x and z, middle y-layer "
+             "(the thesis' black square) |")
     if "window" in r and r["window"]:
         w = r["window"]
         L.append(f"| averaging window | {w[0]:.4g} s < t ≤ {w[1]:.4g} s (after the acceleration phase until "
@@ -192,6 +209,10 @@ def render(spec, data):
     L.append("")
     worse = [c for c in data["comparison"] if c["verdict"] == "worse"]
     better = [c for c in data["comparison"] if c["verdict"] == "better"]
+    n = count_verdicts(data["comparison"])
+    L.append(f"Against the thesis: {n['better']} better, {n['within spread']} within spread "
+             f"(|ours − thesis| ≤ the larger standard deviation), {n['worse']} worse.")
+    L.append("")
     if worse:
         L.append("**Worse than the thesis:** " + "; ".join(
             f"`{c['quantity']}` ({_fmt(c['ours_mean'], c['quantity'] != 'boundary_distance_r')} vs "
@@ -243,7 +264,8 @@ def _details(spec, m, r):
         if e:
             L.append(f"- Eq. (15) with ρ = M/V = {e['rho']:.5g} kg/m³, z_top = {e['z_top']:.4f} m "
                      f"({'top wall, still pressed' if e['top_in_contact'] else 'free surface'}), "
-                     f"p_top = {e['p_top']:.4g} Pa (top wall pressure), g = 9.81 m/s².")
+                     f"p_top = {e['p_top']:.4g} Pa (top wall pressure), "
+                     f"g = {r['sim_params']['gravity']:g} m/s² (the run's).")
             L.append(f"- P(z) interval {e['interval'][0]:.4f} < z < {e['interval'][1]:.4f} m, error > 5 % within "
                      f"{e['boundary_distance']:.4f} m of a wall ({e['boundary_distance_r']:.2f} r̄).")
         mono = m.get("P_z_monotone")
@@ -256,9 +278,18 @@ def _details(spec, m, r):
                      f"t = {pt['t']:.4g} s (signed {100 * pt['bias']:+.2f} %).")
         u = m.get("u_z_top")
         if u:
-            L.append(f"- top layer ({u['n_top_particles']} particles): travel {u['u_ref']:.4g} m, CG u_z at "
-                     f"z = {u['z_layer']:.4f} m {u['u_cg']:.4g} m (abs error {u['abs_error']:.3g} m, "
-                     f"signed {100 * u['bias']:+.2f} %). Thesis (cubic): −5.5e-4 m, −2.1 %.")
+            L.append(f"- top wall as the probe (from t = {u['t_probe_start']:.3g} s; rests on the packing "
+                     f"with {u['force_N']:.3g} N): travel {u['u_ref']:.4g} m; CG u_z at the top layer "
+                     f"(z = {u['z_layer']:.4f} m, one r̄ below the wall) {u['u_cg']:.4g} m (abs error "
+                     f"{u['abs_error']:.3g} m, signed {100 * u['bias']:+.2f} %). Thesis (cubic): −5.5e-4 m, −2.1 %.")
+        elif spec.thesis.get("u_z_top"):
+            L.append("- the top wall did not act as a probe (it never moved, or is still moving at the "
+                     "end): no `u_z_top`.")
+        up = m.get("u_z_top_particles")
+        if up:
+            L.append(f"- consistency check (not a result): CG u_z at the mean height of the "
+                     f"{up['n_top_particles']} top-layer particles {up['u_cg']:.4g} m vs their mean "
+                     f"displacement {up['u_particles']:.4g} m ({100 * up['rel_diff']:+.2f} %).")
         if e and e.get("side_pressure_ratio") is not None and e["side_pressure_ratio"] < 0.05:
             L.append(f"- The side walls carry {100 * e['side_pressure_ratio']:.2g} % of the bottom pressure: "
                      "the lattice transmits no lateral stress, so P = −σ_zz/3 and cannot follow the "
@@ -284,9 +315,9 @@ def _details(spec, m, r):
 
 def _caveats(spec, size, r, engine="liggghts"):
     L = ["## Differences from the thesis", ""]
-    L.append(f"- Engine: {ENGINE_LABELS.get(engine, engine)} Hertz contacts with restitution 0.5 and "
-             "Poisson 0.3 (AGX NDEM in the thesis), dt = 5e-5 s; walls move with prescribed "
-             "velocities (no motor inertia).")
+    L.append(f"- Engine: {ENGINE_LABELS.get(engine, engine)} Hertz contacts, "
+             f"{simparams.describe(r['sim_params'])} (AGX NDEM in the thesis; the run's "
+             f"post/{simparams.FILE}); walls move with prescribed velocities (no motor inertia).")
     L.append("- References are computed from the wall log (positions, velocities, forces on the walls) "
              "at every dump: ρ = M/V, P = Σ|F_n|/ΣA, tr ε = ΔV/V0, tr ε̇ = V̇/V = Σ L̇/L, S = −ΣF·v/V. "
              "The thesis' tr ε̇ (A.4.2) was a piecewise fit; it is reported too (`tr_eps_rate_a42`).")

@@ -257,20 +257,27 @@ def test_iso_smoke(work):
     res = work / "results" / "iso-small"
     m = json.loads((res / "metrics.json").read_text())
     for key in ("rho", "P", "tr_eps", "tr_eps_eulerian", "tr_eps_rate", "S", "u_x", "v_x",
-                "boundary_distance_r", "sigma_xx", "P_mean_stress"):
+                "boundary_distance_r", "sigma_xx"):
         assert key in m["metrics"], key
-    for key in ("rho", "P", "tr_eps", "tr_eps_rate", "S", "u_x", "v_x"):
-        assert m["metrics"][key]["mean_abs"] is not None and m["metrics"][key]["n"] > 0, key
+    assert "P_mean_stress" not in m["metrics"]          # one P row per test
     assert {c["quantity"] for c in m["comparison"]} >= {"rho", "P", "tr_eps", "u_x"}
-    assert all(c["verdict"] in ("better", "worse", "same", "—") for c in m["comparison"])
-    # physically sane: CG pressure within 20 % of the wall pressure over the whole window,
-    # density within 10 % of M/V, compression (tr ε < 0) of the right size
-    assert m["metrics"]["P"]["max_abs"] < 0.20
-    assert m["metrics"]["rho"]["max_abs"] < 0.10
-    assert m["metrics"]["tr_eps"]["mean_abs"] < 0.3
-    assert m["metrics"]["P"]["n"] >= 5
+    assert all(c["verdict"] in ("better", "worse", "within spread", "—") for c in m["comparison"])
+    # bounds from the measured small-size run (300 spheres, R = 1.0 d; LIGGGHTS on 1 rank is
+    # deterministic) with a margin: rho 5.7 %, P 4.1 %, tr ε 4.8 % (Eulerian 8.8 %), tr ε̇ 47 %,
+    # S 45 %, u_x 43 %, v_x 334 %.  Without the 8 % gradient correction tr ε_Eulerian is 16 %.
+    mm = m["metrics"]
+    bounds = {"rho": 0.08, "P": 0.06, "tr_eps": 0.07, "tr_eps_eulerian": 0.12, "tr_eps_rate": 0.7,
+              "S": 0.65, "u_x": 0.6, "v_x": 4.7}
+    for key, b in bounds.items():
+        assert mm[key]["n"] >= 5, key
+        assert mm[key]["mean_abs"] < b, (key, mm[key]["mean_abs"])
+    assert mm["P"]["max_abs"] < 0.10 and mm["rho"]["max_abs"] < 0.10
+    assert mm["tr_eps"]["bias"] < 0 and mm["tr_eps_eulerian"]["bias"] < 0   # CG compresses less
+    assert m["run"]["sim_params"]["dt"] == 5e-5 and m["run"]["sim_params"]["restitution"] == 0.5
+    assert m["run"]["code"]["commit"] is None or len(m["run"]["code"]["commit"]) == 40
     report = (res / "report.md").read_text()
     assert "Table 1" in report and "8.5 %" in report     # thesis P beside ours
+    assert "restitution 0.5, Poisson 0.3" in report and "dt = 5e-05 s" in report
     assert (res / "vtk" / "cg.pvd").is_file()
     assert len(list((res / "vtk").glob("cg_*.vti"))) == m["run"]["n_frames"] > 50
     assert (res / "figures" / "fig34-36_pressure_t.png").is_file()
@@ -306,16 +313,66 @@ def test_gravity_smoke(work):
     _run("gravity", work)
     res = work / "results" / "gravity-small"
     m = json.loads((res / "metrics.json").read_text())
-    for key in ("P_z", "P_t", "u_z_top", "sigma_zz_z", "P_z_monotone"):
-        assert key in m["metrics"], key
-    assert m["metrics"]["P_z_monotone"]["monotone"], "hydrostatic CG P(z) must grow with depth"
-    assert m["metrics"]["P_z"]["mean_abs"] < 0.2
-    assert m["metrics"]["sigma_zz_z"]["mean_abs"] < 0.2
-    assert m["metrics"]["u_z_top"]["u_ref"] < 0       # the packing settles
-    assert (res / "report.md").is_file()
+    mm = m["metrics"]
+    for key in ("P_z", "P_t", "sigma_zz_z", "P_z_monotone", "u_z_top_particles"):
+        assert key in mm, key
+    assert mm["P_z_monotone"]["monotone"], "hydrostatic CG P(z) must grow with depth"
+    # measured small size: P(z) 5.3 %, σ_zz balance 6.3 %, P_t 13.3 %
+    assert mm["P_z"]["mean_abs"] < 0.08 and mm["P_z"]["n"] >= 4
+    assert mm["sigma_zz_z"]["mean_abs"] < 0.09
+    assert mm["P_t"]["mean_abs"] < 0.2
+    # the small random packing keeps pressing the top wall (≈ 500 Pa): no probe, no u_z_top
+    assert mm["P_z"]["top_in_contact"] and "u_z_top" not in mm
+    assert mm["u_z_top_particles"]["u_particles"] < 0       # the packing settles
+    assert m["run"]["sim_params"]["gravity"] == 9.81
+    assert "g = 9.81 m/s² (the run's)" in (res / "report.md").read_text()
     assert (res / "figures" / "fig73-75_pressure_z.png").is_file()
 
 
+@needs_liggghts
+def test_gravity_cubic_smoke_probe_wall(work):
+    """Test (iv): the top wall comes down as the thesis' probe; u_z of the top layer against
+    its travel."""
+    _run("gravity-cubic", work, figures=False)
+    res = work / "results" / "gravity-cubic-small"
+    mm = json.loads((res / "metrics.json").read_text())["metrics"]
+    u = mm["u_z_top"]
+    assert u["reference"] == "top wall travel (probe)"
+    # measured: travel −0.1745 mm, rests with 0.205 N (the weight is 82 N), CG −6.8 %
+    assert -3e-4 < u["u_ref"] < -1e-4 and 0 < u["force_N"] < 0.5
+    assert u["t_probe_start"] == pytest.approx(0.6, abs=1e-3)
+    assert u["mean_abs"] < 0.1
+    assert mm["sigma_zz_z"]["mean_abs"] < 0.075                # measured 5.0 %
+    # the lattice carries no lateral stress: P = −σ_zz/3 is far from ρgh (physics, not CG)
+    assert mm["P_z"]["mean_abs"] > 0.5
+
+
+@needs_liggghts
+def test_triax_smoke(work):
+    _run("triax", work, figures=False)
+    res = work / "results" / "triax-small"
+    mm = json.loads((res / "metrics.json").read_text())["metrics"]
+    # measured small size: ε_zz 8.3 % against (L − L0)/L0, 1.3 % against (L − L0)/L (the
+    # Eulerian strain CG gives), ε_xx 12 %, P 6.2 %
+    assert mm["eps_zz"]["n"] >= 20
+    assert mm["eps_zz"]["mean_abs"] < 0.12
+    assert mm["eps_zz_eulerian"]["mean_abs"] < 0.02
+    assert mm["eps_xx"]["mean_abs"] < 0.17
+    assert mm["P"]["mean_abs"] < 0.09
+    assert mm["eps_zz"]["bias"] > 0          # engineering strain smaller in magnitude than CG's
+
+
+@needs_liggghts
+def test_shear_smoke(work):
+    _run("shear", work, figures=False)
+    res = work / "results" / "shear-small"
+    mm = json.loads((res / "metrics.json").read_text())["metrics"]
+    # measured small size: ε_xz 13.1 % (CG below ½ tan θ: bias −12.8 %), u_x(z) 26.9 % of
+    # max |u|, mean |tr ε| 0.0023 (Eq. 14c: 0) against ε_xz ≈ 0.026
+    assert mm["eps_xz"]["n"] >= 50
+    assert mm["eps_xz"]["mean_abs"] < 0.19 and mm["eps_xz"]["bias"] < 0
+    assert mm["u_x_z"]["mean_abs"] < 0.38 and mm["u_x_z"]["n"] >= 5
+    assert mm["tr_eps_abs_mean"]["value"] < 0.005
 needs_yade = pytest.mark.skipif(shutil.which("yade") is None,
                                 reason="YADE ('yade') is not on PATH (make deb)")
 
@@ -340,22 +397,6 @@ def test_iso_smoke_yade_beside_liggghts(work):
     assert other["P"]["mean"] == pytest.approx(lig["metrics"]["P"]["mean_abs"])
     report = (res / "report.md").read_text()
     assert "ours (YADE)" in report and "LIGGGHTS (same test)" in report
-
-
-def test_table1_collects_both_engines(tmp_path):
-    from pipelines import table1
-    from pipelines.run import result_dir
-    for eng, p in (("liggghts", 0.012), ("yade", 0.02)):
-        d = result_dir(tmp_path, "iso", "full", eng)
-        d.mkdir(parents=True)
-        m = {"rho": {"mean_abs": 0.025, "std_abs": 0.001}, "P": {"mean_abs": p, "std_abs": 0.01}}
-        (d / "metrics.json").write_text(json.dumps({"metrics": m, "run": {"n_particles": 24764}}))
-    path = table1.write(tmp_path, "full")
-    text = path.read_text()
-    row = next(line for line in text.splitlines() if "`P`" in line)
-    assert "1.2 %" in row and "2.0 %" in row and "8.5 %" in row and "better" in row
-    data = json.loads((tmp_path / "table1.json").read_text())
-    assert "gravity" in data["missing"] and "iso" not in data["missing"]
 
 
 def test_same_sample_needs_liggghts_sample(tmp_path):

@@ -81,7 +81,7 @@ def test_moving_grid_centred_under_wheel(small):
     xs = [r["x_wheel"] for r in data["frames"]]
     assert xs[-1] - xs[0] > 0.15          # the wheel did travel
     assert checked == len(data["frames"])
-    assert data["metrics"]["centring"]["max_abs_dx_m"] < 1e-9
+    assert "centring" not in data["metrics"]      # 0 by construction: not a result
 
 
 def test_sigma_zz_under_wheel_compressive_and_decaying(small):
