@@ -1,9 +1,12 @@
 """Table 1 of the thesis regenerated: every test's headline errors beside the thesis' numbers.
 
-    python -m pipelines.table1 [--results results] [--size full|small]
+    python -m pipelines.table1 [--results results] [--size full|small] [--readme README.md | --no-readme]
 
 Reads ``<results>/<test>[-yade][-small]/metrics.json`` of the tests that have been run and
 writes ``<results>/table1.md`` and ``<results>/table1.json`` (tests not run are listed as such).
+At full size it also writes the table into README.md between the ``<!-- table1:start -->`` and
+``<!-- table1:end -->`` markers, stamped with the commits and dates of the runs it came from,
+so that the README's numbers are always the ones the code produced.
 """
 from __future__ import annotations
 
@@ -15,73 +18,130 @@ from pathlib import Path
 from cg.vtk import atomic_path
 
 from .config import QUANTITY_LABELS, TESTS
-from .report import ROWS, _pm, headline, verdict
-from .run import ENGINES, result_dir
+from .report import ROWS, VERDICTS, _pm, count_verdicts, headline, verdict
+from .run import ENGINES, ROOT, result_dir
+
+START, END = "<!-- table1:start -->", "<!-- table1:end -->"
+# rows without a thesis number that Table 1 keeps beside the thesis' quantities
+EXTRA_ROWS = ("P", "sigma_zz_z", "u_x_z")
+
+
+class Table1Error(RuntimeError):
+    pass
 
 
 def collect(results: Path, size="full"):
-    rows, missing = [], []
+    """(rows, missing, runs): one row per reported quantity, the tests with no metrics, and
+    the provenance of every metrics.json used."""
+    rows, missing, runs = [], [], []
     for name, spec in TESTS.items():
         data = {}
         for eng in ENGINES:
+            p = result_dir(results, name, size, eng) / "metrics.json"
             try:
-                data[eng] = json.loads((result_dir(results, name, size, eng) / "metrics.json").read_text())
-            except (OSError, ValueError):
-                pass
+                data[eng] = json.loads(p.read_text())
+            except OSError:
+                continue
+            except ValueError as e:
+                raise Table1Error(f"{p}: not valid JSON ({e})") from None
+            r = data[eng].get("run", {})
+            sim = r.get("simulation") or {}
+            runs.append({"test": name, "engine": eng, "path": str(p),
+                         "commit": (r.get("code") or {}).get("commit"),
+                         "dirty": (r.get("code") or {}).get("dirty"),
+                         "simulated": sim.get("finished"), "analysed": r.get("analysed")})
         if not data:
             missing.append(name)
             continue
         for key in ROWS[spec.kind]:
             th = spec.thesis.get(key)
-            vals = {e: headline(d["metrics"].get(key)) for e, d in data.items()}
+            vals = {e: headline(d.get("metrics", {}).get(key)) for e, d in data.items()}
             if all(v[0] is None for v in vals.values()) and th is None:
                 continue
-            if th is None and key not in ("P_mean_stress", "sigma_zz_z", "u_x_z"):
+            if th is None and key not in EXTRA_ROWS:
                 continue            # keep the table to the thesis' quantities (and a few extras)
+            th_mean, th_sd = (th["mean_abs"], th["std_abs"]) if th else (None, None)
             lig = vals.get("liggghts", (None, None))
             rows.append({"test": name, "column": spec.thesis_column, "quantity": key,
                          "label": QUANTITY_LABELS.get(key, key),
                          **{f"{e}_mean": v[0] for e, v in vals.items()},
                          **{f"{e}_std": v[1] for e, v in vals.items()},
-                         "thesis_mean": th["mean_abs"] if th else None,
-                         "thesis_std": th["std_abs"] if th else None,
-                         "verdict": verdict(lig[0], th["mean_abs"] if th else None),
-                         "n_particles": {e: d["run"]["n_particles"] for e, d in data.items()}})
-    return rows, missing
+                         "thesis_mean": th_mean, "thesis_std": th_sd,
+                         **{f"{e}_verdict": verdict(v[0], th_mean, v[1], th_sd) for e, v in vals.items()},
+                         "verdict": verdict(lig[0], th_mean, lig[1], th_sd),
+                         "n_particles": {e: d.get("run", {}).get("n_particles") for e, d in data.items()}})
+    return rows, missing, runs
 
 
-def render(rows, missing, size):
-    L = [f"# Table 1 regenerated ({size} size)", "",
-         "Mean |relative error| ± std of each CG field against the engine reference over the "
-         "thesis' window (details, windows and figures in each test's `report.md`). Verdict: "
-         "LIGGGHTS against the thesis (AGX Dynamics).", "",
-         "| test | quantity | compared | LIGGGHTS | YADE | thesis | LIGGGHTS vs thesis |",
-         "|---|---|---|---|---|---|---|"]
+def _cell(r, prefix):
+    m, s = r.get(f"{prefix}_mean"), r.get(f"{prefix}_std")
+    if r["quantity"] == "boundary_distance_r":
+        return f"{m:.2f} r̄" if m is not None else "—"
+    return _pm(m, s)
+
+
+def stamp(runs) -> str:
+    """Which code and which runs the numbers came from."""
+    if not runs:
+        return "No test has been run."
+    commits = sorted({f"`{(r['commit'] or 'unknown')[:12]}`" + (" (modified)" if r.get("dirty") else "")
+                      for r in runs})
+    sims = sorted(r["simulated"] for r in runs if r.get("simulated"))
+    ana = sorted(r["analysed"] for r in runs if r.get("analysed"))
+    span = (lambda v: "—" if not v else v[0][:10] if v[0][:10] == v[-1][:10] else f"{v[0][:10]} to {v[-1][:10]}")
+    return (f"Written by `make table1` from {len(runs)} metrics.json files; code "
+            f"{', '.join(commits)}; simulations {span(sims)}, analyses {span(ana)}.")
+
+
+def render(rows, missing, size, runs=(), heading=True):
+    n = count_verdicts(rows)
+    L = [f"# Table 1 regenerated ({size} size)", ""] if heading else []
+    L += ["Mean |relative error| ± std of each CG field against the engine reference over the "
+          "thesis' window (details, windows and figures in each test's `report.md`). Verdict: "
+          "LIGGGHTS against the thesis (AGX Dynamics); \"within spread\": the two means differ by "
+          "less than the larger standard deviation.", "",
+          "| test | quantity | compared | LIGGGHTS | YADE | thesis | LIGGGHTS vs thesis |",
+          "|---|---|---|---|---|---|---|"]
     for r in rows:
-        pct = r["quantity"] != "boundary_distance_r"
-
-        def cell(m, s):
-            if pct:
-                return _pm(m, s)
-            return f"{m:.2f} r̄" if m is not None else "—"
-        L.append(f"| {r['column']} | `{r['quantity']}` | {r['label']} | "
-                 f"{cell(r.get('liggghts_mean'), r.get('liggghts_std'))} | "
-                 f"{cell(r.get('yade_mean'), r.get('yade_std'))} | "
-                 f"{cell(r['thesis_mean'], r['thesis_std'])} | {r['verdict']} |")
+        L.append(f"| {r['column']} | `{r['quantity']}` | {r['label']} | {_cell(r, 'liggghts')} | "
+                 f"{_cell(r, 'yade')} | {_cell(r, 'thesis')} | {r['verdict']} |")
+    L += ["", "LIGGGHTS against the thesis: " + ", ".join(f"{n[v]} {v}" for v in VERDICTS) + "."]
     if missing:
         L += ["", "Not run yet: " + ", ".join(f"`{m}`" for m in missing) + "."]
+    L += ["", stamp(list(runs))]
     return "\n".join(L) + "\n"
 
 
-def write(results="results", size="full"):
+def write_readme(readme: Path, block: str):
+    """Replace the text between the table1 markers of ``readme`` by ``block`` (atomically)."""
+    readme = Path(readme)
+    try:
+        text = readme.read_text()
+    except OSError as e:
+        raise Table1Error(f"{readme}: cannot read ({e.strerror or e})") from None
+    i, j = text.find(START), text.find(END)
+    if i < 0 or j < 0 or j < i or text.count(START) != 1 or text.count(END) != 1:
+        raise Table1Error(f"{readme}: needs exactly one '{START}' followed by one '{END}'")
+    new = text[: i + len(START)] + "\n" + block.rstrip("\n") + "\n" + text[j:]
+    if new != text:
+        with atomic_path(readme) as tmp:
+            Path(tmp).write_text(new)
+    return readme
+
+
+def write(results="results", size="full", readme=None):
+    """table1.md/.json in ``results``; the README block too when ``readme`` is given."""
     results = Path(results)
-    rows, missing = collect(results, size)
+    rows, missing, runs = collect(results, size)
     stem = "table1" if size == "full" else "table1-small"
     results.mkdir(parents=True, exist_ok=True)
     with atomic_path(results / f"{stem}.json") as tmp:
-        Path(tmp).write_text(json.dumps({"size": size, "rows": rows, "missing": missing}, indent=2) + "\n")
+        Path(tmp).write_text(json.dumps({"size": size, "rows": rows, "missing": missing, "runs": runs,
+                                         "verdicts": count_verdicts(rows)}, indent=2) + "\n")
     with atomic_path(results / f"{stem}.md") as tmp:
-        Path(tmp).write_text(render(rows, missing, size))
+        Path(tmp).write_text(render(rows, missing, size, runs))
+    if readme is not None:
+        write_readme(readme, render(rows, missing, size, runs, heading=False))
     return results / f"{stem}.md"
 
 
@@ -89,8 +149,18 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m pipelines.table1", description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", default="results")
     ap.add_argument("--size", default="full", choices=["full", "small"])
+    ap.add_argument("--readme", default=str(ROOT / "README.md"),
+                    help="README whose table1 block is rewritten (full size only)")
+    ap.add_argument("--no-readme", action="store_true", help="write results/table1.* only")
     a = ap.parse_args(argv)
-    print(write(a.results, a.size))
+    readme = None if (a.no_readme or a.size != "full") else a.readme
+    try:
+        print(write(a.results, a.size, readme))
+    except Table1Error as e:
+        print(f"pipelines.table1: error: {e}", file=sys.stderr)
+        return 2
+    if readme is not None:
+        print(f"{readme}: Table 1 block rewritten")
     return 0
 
 

@@ -1,0 +1,143 @@
+"""Table 1 writer (pipelines/table1.py), verdicts and the run parameters read back from the
+simulations (pipelines/simparams.py), on fixture metrics."""
+import json
+
+import pytest
+
+from pipelines import simparams, table1
+from pipelines.report import count_verdicts, verdict
+from pipelines.run import result_dir
+
+README = """# title
+
+text before
+
+<!-- table1:start -->
+| old | table |
+<!-- table1:end -->
+
+text after
+"""
+
+
+def _metrics(d, m, commit="0123456789abcdef", sim="2026-12-16T10:00:00", ana="2026-12-16T11:00:00",
+             dirty=False):
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "metrics.json").write_text(json.dumps({
+        "metrics": m, "run": {"n_particles": 24764, "code": {"commit": commit, "dirty": dirty},
+                              "simulation": {"finished": sim}, "analysed": ana}}))
+
+
+def test_verdict_counts_within_spread():
+    # the case of the issue: 3.7 % ± 2.0 against 3.6 % ± 2.6 is not "worse"
+    assert verdict(0.037, 0.036, 0.020, 0.026) == "within spread"
+    assert verdict(0.215, 0.062, 0.151, 0.074) == "worse"          # 15.3 points apart > 15.1
+    assert verdict(0.012, 0.085, 0.011, 0.025) == "better"
+    assert verdict(0.05, 0.06, None, None) == "better"             # single values: plain order
+    assert verdict(0.06, 0.06, None, None) == "within spread"
+    assert verdict(0.094, 0.059, None, None) == "worse"
+    assert verdict(None, 0.06) == "—" and verdict(0.06, None) == "—"
+    assert verdict(0.10, 0.06, 0.05, None) == "within spread"      # our spread alone
+    rows = [{"verdict": v} for v in ("better", "worse", "within spread", "better", "—")]
+    assert count_verdicts(rows) == {"better": 2, "within spread": 1, "worse": 1}
+
+
+def test_table1_rows_engines_verdicts_and_stamp(tmp_path):
+    _metrics(result_dir(tmp_path, "iso", "full", "liggghts"),
+             {"rho": {"mean_abs": 0.025, "std_abs": 0.001}, "P": {"mean_abs": 0.012, "std_abs": 0.011},
+              "tr_eps": {"mean_abs": 0.037, "std_abs": 0.020},
+              "boundary_distance_r": {"value": 25.16}})
+    _metrics(result_dir(tmp_path, "iso", "full", "yade"),
+             {"rho": {"mean_abs": 0.024, "std_abs": 0.001}, "P": {"mean_abs": 0.02, "std_abs": 0.01}},
+             commit="fedcba9876543210", sim="2026-12-14T09:00:00", dirty=True)
+    path = table1.write(tmp_path, "full")
+    text = path.read_text()
+    rows = {line.split("|")[2].strip(): line for line in text.splitlines() if line.startswith("| Iso")}
+    assert "2.5 % ± 0.1 %" in rows["`rho`"] and "2.4 % ± 0.1 %" in rows["`rho`"] and "better" in rows["`rho`"]
+    assert "within spread" in rows["`tr_eps`"]
+    assert "25.16 r̄" in rows["`boundary_distance_r`"] and "worse" in rows["`boundary_distance_r`"]
+    assert "8.5 %" in rows["`P`"] and "1.2 %" in rows["`P`"] and "2.0 %" in rows["`P`"]
+    assert "2 better, 1 within spread, 1 worse" in text
+    data = json.loads((tmp_path / "table1.json").read_text())
+    assert "gravity" in data["missing"] and "iso" not in data["missing"]
+    assert data["verdicts"] == {"better": 2, "within spread": 1, "worse": 1}
+    # stamped with both runs' commits and dates
+    assert "`0123456789ab`" in text and "`fedcba987654` (modified)" in text
+    assert "simulations 2026-12-14 to 2026-12-16" in text and "analyses 2026-12-16" in text
+    assert {r["engine"] for r in data["runs"]} == {"liggghts", "yade"}
+
+
+def test_table1_writes_the_readme_block(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text(README)
+    res = tmp_path / "results"
+    _metrics(result_dir(res, "shear", "full"), {"eps_xz": {"mean_abs": 0.159, "std_abs": 0.05},
+                                                "u_x_z": {"mean_abs": 0.053, "std_abs": 0.027}})
+    assert table1.main(["--results", str(res), "--readme", str(readme)]) == 0
+    text = readme.read_text()
+    assert text.startswith("# title\n\ntext before\n\n<!-- table1:start -->\n")
+    assert text.endswith("<!-- table1:end -->\n\ntext after\n")
+    block = text.split("<!-- table1:start -->")[1].split("<!-- table1:end -->")[0]
+    assert "| old | table |" not in block
+    assert "15.9 % ± 5.0 %" in block and "27.0 % ± 10.0 %" in block and "better" in block
+    assert "`u_x_z`" in block and "Written by `make table1`" in block
+    assert "# Table 1 regenerated" not in block
+    assert (res / "table1.md").read_text().startswith("# Table 1 regenerated (full size)")
+    # idempotent: a second run leaves the README as it is
+    before = readme.read_text()
+    table1.main(["--results", str(res), "--readme", str(readme)])
+    assert readme.read_text() == before
+    # small size never touches the README
+    _metrics(result_dir(res, "shear", "small"), {"eps_xz": {"mean_abs": 0.5, "std_abs": 0.1}})
+    table1.main(["--results", str(res), "--size", "small", "--readme", str(readme)])
+    assert readme.read_text() == before and (res / "table1-small.md").is_file()
+
+
+def test_table1_refuses_a_readme_without_markers_and_bad_json(tmp_path, capsys):
+    readme = tmp_path / "README.md"
+    readme.write_text("# no markers\n")
+    res = tmp_path / "results"
+    assert table1.main(["--results", str(res), "--readme", str(readme)]) == 2
+    assert "table1:start" in capsys.readouterr().err
+    assert readme.read_text() == "# no markers\n"
+    d = result_dir(res, "iso", "full")
+    d.mkdir(parents=True)
+    (d / "metrics.json").write_text("{not json")
+    assert table1.main(["--results", str(res), "--no-readme"]) == 2
+    assert "metrics.json: not valid JSON" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+def test_simparams_read_back(tmp_path):
+    post = tmp_path / "post"
+    post.mkdir()
+    (post / "sim_params.txt").write_text("engine liggghts\ndt 5e-05\ngravity 9.81\nrestitution 0.5\n"
+                                         "poisson_ratio 0.3\nfriction 0.0\n# a comment\n\n")
+    p = simparams.read(tmp_path)
+    assert p == {"engine": "liggghts", "dt": 5e-5, "gravity": 9.81, "restitution": 0.5,
+                 "poisson_ratio": 0.3, "friction": 0.0}
+    assert simparams.describe(p) == "restitution 0.5, Poisson 0.3, friction 0, dt = 5e-05 s, g = 9.81 m/s²"
+    with pytest.raises(simparams.SimParamsError, match="sim_params.txt: no numeric load_target"):
+        simparams.read(tmp_path, required=("dt", "load_target"))
+
+
+@pytest.mark.parametrize("text, msg", [
+    ("dt\n", "expected 'name value'"),
+    ("dt nan\ngravity 0\n", "dt is nan"),
+    ("dt 0\ngravity 0\n", "dt must be positive"),
+    ("gravity 0\n", "no numeric dt"),
+    ("dt fast\ngravity 0\n", "no numeric dt"),
+])
+def test_simparams_bad_files(tmp_path, text, msg):
+    (tmp_path / "post").mkdir()
+    (tmp_path / "post" / "sim_params.txt").write_text(text)
+    with pytest.raises(simparams.SimParamsError, match=msg):
+        simparams.read(tmp_path)
+
+
+def test_simparams_missing_file_names_it(tmp_path):
+    with pytest.raises(simparams.SimParamsError, match=r"post/sim_params.txt: cannot read.*--force-sim"):
+        simparams.read(tmp_path)
+    from pipelines.run import PipelineError, run_params
+    with pytest.raises(PipelineError, match="sim_params.txt"):
+        run_params(tmp_path)
