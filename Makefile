@@ -16,12 +16,13 @@ RUNS       ?= runs
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
-.PHONY: help deb venv test bench bench-scale iso-test iso-cubic-test gravity-test gravity-cubic-test \
+.PHONY: help deb venv test coverage bench bench-scale iso-test iso-cubic-test gravity-test gravity-cubic-test \
         triax-test shear-test all-tests wheel-test table1 clean
 
 help:
 	@echo "make iso-test      isotropic compression test (i), end to end (SIZE=full|small)"
 	@echo "make test          unit + smoke tests (pytest)"
+	@echo "make coverage      the tests under coverage; analysis, references, metrics >= 90 %"
 	@echo "make wheel-test    loaded, driven wheel on cohesive soil; fields under the wheel"
 	@echo "make bench         field-loop benchmark (103 823 particles, 304 842 contacts, 50^3 grid)"
 	@echo "make bench-scale   frames/s on 1 and 2 Dask workers; 1x, 8x, 27x frame sizes"
@@ -38,13 +39,21 @@ deb:
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PY_BOOT) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test,dask]'
+	$(PY) -m pip install -q -e '.[test,dask,pipelines]'
 	@touch $@
 
 venv: $(STAMP)
 
 test: deb venv
 	@$(PY) -m pytest -q tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+# line coverage of the analysis behind Table 1 under the whole test suite (each file >= 90 %)
+COVER_FILES ?= pipelines/analysis.py pipelines/references.py pipelines/metrics.py
+coverage: deb venv
+	@$(PY) -m coverage run --source=cg,pipelines -m pytest -q tests; rc=$$?; [ $$rc -eq 0 ] || exit $$rc
+	@$(PY) -m coverage report -m --include="$$(echo $(COVER_FILES) | tr ' ' ',')"
+	@for f in $(COVER_FILES); do $(PY) -m coverage report --include=$$f --fail-under=90 >/dev/null \
+	  || { echo "coverage of $$f below 90 %"; exit 1; }; done
 
 bench: venv
 	$(PY) -m cg.bench
