@@ -342,7 +342,7 @@ class _Reader:
     def _need(self, what, step):
         s = self._readline()
         if not s:
-            raise self._err(f"truncated frame at step {step}: file ends while reading {what}")
+            raise self._err(f"truncated frame{_at(step)}: file ends while reading {what}")
         return s
 
     def next_header(self) -> Optional[_Header]:
@@ -367,28 +367,27 @@ class _Reader:
             item = t[5:].strip()
             if item == "TIMESTEP":
                 v = self._need("TIMESTEP", step).split()
-                try:
-                    step = int(v[0])
-                except (ValueError, IndexError):
-                    raise self._err(f"TIMESTEP value {' '.join(v)!r} is not an integer",
-                                    self.lineno) from None
+                step = _int64(v)
+                if step is None:
+                    raise self._err(f"TIMESTEP value {' '.join(v)[:60]!r} is not a 64-bit "
+                                    "integer", self.lineno)
             elif item in ("TIME", "UNITS"):
                 v = self._need(item, step).strip()
                 if item == "TIME":
                     try:
                         tm = float(v)
+                        if not np.isfinite(tm):
+                            raise ValueError
                     except ValueError:
-                        raise self._err(f"TIME value {v!r} is not a number", self.lineno) from None
+                        raise self._err(f"TIME value {v[:60]!r} is not a finite number",
+                                        self.lineno) from None
             elif item.startswith("NUMBER OF"):
                 count_label = item[len("NUMBER OF"):].strip() or "ENTRIES"
                 v = self._need(item, step).split()
-                try:
-                    n = int(v[0])
-                    if n < 0:
-                        raise ValueError
-                except (ValueError, IndexError):
-                    raise self._err(f"NUMBER OF {count_label} value {' '.join(v)!r} is not a "
-                                    "non-negative integer", self.lineno) from None
+                n = _int64(v)
+                if n is None or n < 0:
+                    raise self._err(f"NUMBER OF {count_label} value {' '.join(v)[:60]!r} is not a "
+                                    "non-negative 64-bit integer", self.lineno)
             elif item.startswith("BOX BOUNDS"):
                 toks = item.split()[2:]
                 triclinic = any(tk in ("xy", "xz", "yz") for tk in toks)
@@ -400,9 +399,14 @@ class _Reader:
                     try:
                         box[a] = [float(v[0]), float(v[1])]
                     except (ValueError, IndexError):
-                        raise self._err(f"bad BOX BOUNDS line {' '.join(v)!r}", self.lineno) from None
-                if not np.isfinite(box).all():
-                    raise self._err("non-finite BOX BOUNDS", self.lineno)
+                        raise self._err(f"bad BOX BOUNDS line {' '.join(v)[:60]!r}",
+                                        self.lineno) from None
+                    if not np.isfinite(box[a]).all():
+                        raise self._err("non-finite BOX BOUNDS", self.lineno)
+                    lo, hi = float(box[a, 0]), float(box[a, 1])
+                    if lo > hi or hi - lo == float("inf") or (lo == hi and boundary[a] == "pp"):
+                        raise self._err(f"bad BOX BOUNDS line {' '.join(v)[:60]!r} (need lo < hi)",
+                                        self.lineno)
             else:
                 # the data item: 'ATOMS id type x ...', 'ENTRIES c_1[1] ...', label of dump local
                 parts = item.split()
@@ -419,7 +423,7 @@ class _Reader:
                                columns, self.lineno + 1, tm, triclinic)
             s = self._readline()
             if not s:
-                raise self._err(f"truncated frame at step {step}: file ends inside the header")
+                raise self._err(f"truncated frame{_at(step)}: file ends inside the header")
 
     def _check_rows(self, h: _Header, lines: list):
         if len(lines) < h.n:
@@ -430,6 +434,14 @@ class _Reader:
                 raise self._err(f"truncated frame at step {h.step}: NUMBER OF {h.count_label} "
                                 f"is {h.n} but only {k} rows come before the next 'ITEM:'",
                                 h.data_line + k)
+        self._check_eol(h, lines, h.data_line + len(lines) - 1)
+
+    def _check_eol(self, h: _Header, lines: list, line: int):
+        """The last row must end with a newline: one cut short inside its last number would
+        otherwise read as a complete row with a wrong value."""
+        if lines and not lines[-1].endswith("\n"):
+            raise self._err(f"truncated frame at step {h.step}: the last row has no end of line "
+                            "(file cut short inside the row?)", line)
 
     def skip_data(self, h: _Header):
         done = 0
@@ -445,11 +457,28 @@ class _Reader:
                 raise self._err(f"truncated frame at step {h.step}: NUMBER OF {h.count_label} "
                                 f"is {h.n} but the file ends after {done + len(lines)} rows")
             done += chunk
+            if done == h.n:
+                self._check_eol(h, lines, h.data_line + done - 1)
 
     def read_data(self, h: _Header) -> np.ndarray:
         lines = self._readlines(h.n)
         self._check_rows(h, lines)
         return _parse_table(lines, h.columns, self.path, h.data_line, f"step {h.step}: ")
+
+
+def _at(step) -> str:
+    return "" if step is None else f" at step {step}"
+
+
+def _int64(tokens) -> Optional[int]:
+    """The first token as a 64-bit integer (LIGGGHTS' bigint), or None."""
+    if not tokens or not _INT_RE.fullmatch(tokens[0]):
+        return None
+    v = int(tokens[0])
+    return v if -2 ** 63 <= v < 2 ** 63 else None
+
+
+_INT_RE = re.compile(r"[+-]?[0-9]{1,19}")
 
 
 def _parse_table(lines, columns, path, first_line, ctx=""):
@@ -470,6 +499,8 @@ def _parse_table(lines, columns, path, first_line, ctx=""):
                                 f"header names {ncol} columns")
             for c, tk in enumerate(toks):
                 try:
+                    if "_" in tk:           # float() takes 1_0, numpy's parser does not
+                        raise ValueError
                     float(tk)
                 except ValueError:
                     raise DumpError(f"{path}: line {first_line + k}: {ctx}column {columns[c]!r} "
@@ -479,7 +510,7 @@ def _parse_table(lines, columns, path, first_line, ctx=""):
     if not fin.all():
         r, c = np.argwhere(~fin)[0]
         raise DumpError(f"{path}: line {first_line + r}: {ctx}column {columns[c]!r} holds "
-                        f"non-finite value {lines[r].split()[c]!r}")
+                        f"non-finite value {lines[r].split()[c][:40]!r}")
     return data
 
 
@@ -568,6 +599,7 @@ class _Stream:
 
     def find(self, step, ppath):
         """Data of the frame at ``step`` (skipping earlier ones)."""
+        skipped = None
         while True:
             h = self.next_header()
             if h is None:
@@ -578,11 +610,14 @@ class _Stream:
                                    if last else ""))
             if h.step < step:
                 self.skip(h)
+                skipped = h
                 continue
             if h.step > step:
                 self.pending = h
                 raise DumpError(f"{h.path}: no {self.role} frame at TIMESTEP {step} of {ppath}: "
-                                f"the next {self.role} frame is TIMESTEP {h.step}")
+                                f"the next {self.role} frame is TIMESTEP {h.step}"
+                                + (f" (the one before: TIMESTEP {skipped.step} of {skipped.path})"
+                                   if skipped is not None and skipped.path != h.path else ""))
             return h, self.read(h)
 
 
@@ -697,7 +732,8 @@ def read_wall_log(path: PathLike) -> WallLog:
 
     Returns a :class:`WallLog` (dict column name -> float array).  Further ``#`` lines
     (a title repeated after a restart) and blank lines are skipped.  Raises DumpError on a
-    missing title, ragged rows, non-numeric or non-finite values, or no rows.
+    missing title, ragged rows, non-numeric or non-finite values, no rows, or a last row
+    without its newline (a file cut short).
     """
     path = os.fspath(path)
     r = _Reader(path)
@@ -732,6 +768,9 @@ def read_wall_log(path: PathLike) -> WallLog:
         raise DumpError(f"{path}: empty file")
     if not rows:
         raise DumpError(f"{path}: wall log has a title but no data rows")
+    if not rows[-1].endswith("\n"):
+        raise DumpError(f"{path}: line {lines_no[-1]}: the last row has no end of line (file cut "
+                        "short inside the row?)")
     # blank/comment lines were removed, so map row index -> file line for messages
     try:
         data = _parse_table(rows, names, path, 0)
@@ -771,13 +810,27 @@ def _colindex(h: _Header) -> dict:
     return idx
 
 
+#: ids, types and indices are read as float64, exact up to 2**53
+_MAX_INTEGRAL = 2.0 ** 53
+
+
 def _integral(a, path, what, line0, positive=True):
-    bad = (a != np.round(a)) | ((a < 1) if positive else (a < 0))
+    bad = (a != np.round(a)) | ((a < 1) if positive else (a < 0)) | (a > _MAX_INTEGRAL)
     if bad.any():
         k = int(np.argmax(bad))
-        raise DumpError(f"{path}: line {line0 + k}: {what} {a[k]!r} is not a "
-                        f"{'positive' if positive else 'non-negative'} integer")
+        big = " (too large)" if _MAX_INTEGRAL < a[k] and a[k] == np.round(a[k]) else ""
+        raise DumpError(f"{path}: line {line0 + k}: {what} {float(a[k])!r} is not a "
+                        f"{'positive' if positive else 'non-negative'} integer{big}")
     return a.astype(np.int64)
+
+
+def _finite(a, path, line0, what):
+    """DumpError on the first row of ``a`` (derived from finite data) that overflowed."""
+    fin = np.isfinite(a)
+    if not fin.all():
+        r = int(np.argwhere(~fin.reshape(len(a), -1))[0, 0])
+        raise DumpError(f"{path}: line {line0 + r}: {what} is not finite (values too large)")
+    return a
 
 
 def _particles(h: _Header, data: np.ndarray):
@@ -814,7 +867,9 @@ def _particles(h: _Header, data: np.ndarray):
     used.update(names)
     meta["coordinates"] = names[0]
     if names[0].startswith("xs"):
-        X = h.box[:, 0] + X * (h.box[:, 1] - h.box[:, 0])
+        with np.errstate(over="ignore", invalid="ignore"):
+            X = h.box[:, 0] + X * (h.box[:, 1] - h.box[:, 0])
+        _finite(X, p, h.data_line, "the position from scaled coordinates")
     vnames = ("vx", "vy", "vz")
     if any(n in idx for n in vnames):
         V = np.column_stack(need(*vnames))
@@ -833,25 +888,29 @@ def _particles(h: _Header, data: np.ndarray):
         R, = need("radius")
     bad = np.nonzero(R <= 0)[0]
     if bad.size:
-        raise DumpError(f"{p}: line {h.data_line + bad[0]}: radius {R[bad[0]]!r} is not positive")
+        raise DumpError(f"{p}: line {h.data_line + bad[0]}: radius {float(R[bad[0]])!r} is not "
+                        "positive")
     if "mass" in idx:
         M = data[:, idx["mass"]]
         used.add("mass")
         meta["mass_from_density"] = False
     elif "density" in idx:
-        M = data[:, idx["density"]] * (4.0 / 3.0 * np.pi) * R ** 3
+        with np.errstate(over="ignore", under="ignore"):
+            M = data[:, idx["density"]] * (4.0 / 3.0 * np.pi) * R ** 3
+        _finite(M, p, h.data_line, "the mass from density and radius")
         meta["mass_from_density"] = True
     else:
         need("mass", why=" (and no 'density' column to compute it from)")
     bad = np.nonzero(M <= 0)[0]
     if bad.size:
-        raise DumpError(f"{p}: line {h.data_line + bad[0]}: mass {M[bad[0]]!r} is not positive")
+        raise DumpError(f"{p}: line {h.data_line + bad[0]}: mass {float(M[bad[0]])!r} is not "
+                        "positive")
     for key, names3 in _VEC_META.items():
         if all(n in idx for n in names3):
             meta[key] = np.column_stack([data[:, idx[n]] for n in names3])
             used.update(names3)
     if "type" in idx:
-        meta["atom_types"] = data[:, idx["type"]].astype(np.int64)
+        meta["atom_types"] = _integral(data[:, idx["type"]], p, "atom type", h.data_line)
         used.add("type")
     extra = {n: data[:, c].copy() for n, c in idx.items() if n not in used}
     if extra:
@@ -882,7 +941,7 @@ class _IdMap:
 
 def _colmap(h: _Header) -> tuple:
     """compute column (0-based) -> dump column, and whether the header is indexed 1..n."""
-    m = [re.fullmatch(r"[cf]_([\w-]+)\[(\d+)\]", c) for c in h.columns]
+    m = [re.fullmatch(r"[cf]_([\w-]+)\[(\d{1,9})\]", c) for c in h.columns]
     if all(m) and len({x.group(1) for x in m}) == 1:
         cm = {int(x.group(2)) - 1: j for j, x in enumerate(m)}
         if len(cm) != len(m):
@@ -943,11 +1002,11 @@ class _Resolver:
                 raise DumpError(f"{h.path}: line {h.data_line - 1}: {ncol} columns, but the {what} "
                                 f"keywords {' '.join(lay.keywords)} give {lay.width} "
                                 "(wrong column count for this dump local layout)")
-            if not self.inferred:
-                why = self._implausible(lay, h, data, cm, None)
-                if why:
-                    raise DumpError(f"{h.path}: step {h.step}: the data do not fit the {what} "
-                                    f"layout {lay.describe()}: {why}")
+            why = self._implausible(lay, h, data, cm, None)     # every frame, inferred or not
+            if why:
+                raise DumpError(f"{h.path}: step {h.step}: the data do not fit the "
+                                f"{'inferred ' if self.inferred else ''}{what} layout "
+                                f"{lay.describe()}: {why}")
             return lay, self._fields(lay, h, cm)
         if not full:
             raise DumpError(f"{h.path}: line {h.data_line - 1}: the dump holds only some of the "
@@ -1000,25 +1059,28 @@ def _pairs(h, data, resolver, idmap, X, R, box, periodic, ppath):
     j = idmap.index(gj, h.path, line0, "particle id")
     force = np.ascontiguousarray(data[:, f["force"]])
     flag = (data[:, f["periodic"][0]] != 0) if f.get("periodic") else np.zeros(len(i), bool)
-    branch = X[i] - X[j]
     meta = {"pair_keywords": lay.keywords, "pair_keywords_inferred": resolver.inferred,
             "pair_periodic": flag}
     pbranch = None
-    if flag.any():
-        sub = branch[flag]
-        span = box[:, 1] - box[:, 0]
-        for a in range(3):
-            if periodic[a]:
-                sub[:, a] -= span[a] * np.round(sub[:, a] / span[a])
-        branch[flag] = sub
-        pbranch = branch
-    if f.get("contactPoint"):
-        point = np.array(data[:, f["contactPoint"]])
-        meta["pair_point_source"] = "dump"
-    else:
-        point = X[i] - (R[i] / (R[i] + R[j]))[:, None] * branch
-        meta["pair_point_source"] = "radius-weighted (x_i r_j + x_j r_i)/(r_i + r_j)"
-    point = _wrap(point, box, periodic)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        branch = X[i] - X[j]
+        if flag.any():
+            sub = branch[flag]
+            span = box[:, 1] - box[:, 0]
+            for a in range(3):
+                if periodic[a]:
+                    sub[:, a] -= span[a] * np.round(sub[:, a] / span[a])
+            branch[flag] = sub
+            pbranch = branch
+        if f.get("contactPoint"):
+            point = np.array(data[:, f["contactPoint"]])
+            meta["pair_point_source"] = "dump"
+        else:
+            point = X[i] - (R[i] / (R[i] + R[j]))[:, None] * branch
+            meta["pair_point_source"] = "radius-weighted (x_i r_j + x_j r_i)/(r_i + r_j)"
+        point = _wrap(point, box, periodic)
+    _finite(branch, h.path, line0, f"the branch vector between the particles of {ppath}")
+    _finite(point, h.path, line0, "the contact point")
     skip = {"id_i", "id_j", "periodic", "force", "contactPoint"}
     meta["pair_extra"] = {n: np.array(data[:, c]) if len(c) > 1 else data[:, c[0]].copy()
                           for n, c in f.items() if c is not None and n not in skip}
@@ -1037,7 +1099,9 @@ def _walls(h, data, resolver, idmap, box, periodic):
     mesh = _integral(data[:, f["mesh"][0]], h.path, "mesh index", line0, positive=False)
     tri = _integral(data[:, f["triangle"][0]], h.path, "triangle index", line0, positive=False)
     force = np.ascontiguousarray(data[:, f["force"]])
-    point = _wrap(np.array(data[:, f["point"]]), box, periodic)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        point = _wrap(np.array(data[:, f["point"]]), box, periodic)
+    _finite(point, h.path, line0, "the contact point")
     skip = {"id", "mesh", "triangle", "force", "point"}
     meta = {"wall_keywords": lay.keywords, "wall_keywords_inferred": resolver.inferred,
             "wall_triangle": tri,
@@ -1201,6 +1265,16 @@ def iter_frames(particles: Files, contacts: Optional[Files] = None, walls: Optio
 # info
 # ----------------------------------------------------------------------------------------
 
+def _head(path: str, n: int = 256) -> bytes:
+    """The first ``n`` bytes of a plain or gzip-compressed file; b'' where they cannot be read
+    (the dump reader then reports why)."""
+    try:
+        with (gzip.open(path, "rb") if _is_gzip(path) else open(path, "rb")) as fh:
+            return fh.read(n)
+    except (OSError, EOFError, zlib.error):
+        return b""
+
+
 def info(path: Files) -> dict:
     """Summary of a dump file (or file set) or wall log, for ``cg info FILE``.
 
@@ -1208,27 +1282,22 @@ def info(path: Files) -> dict:
     ``last_step``, ``rows`` (atoms or entries per frame; also under ``atoms`` or
     ``entries``), ``label``, ``columns``, ``box`` and ``boundary``/``periodic`` of the first
     frame, and for dump local files ``layouts``: the known pair/wall layouts of that width.
-    Wall logs (first line '#'): ``kind`` 'wall_log', ``columns``, ``rows``, ``first_step``,
-    ``last_step``.
+    Wall logs (first line '#', plain or gzip): ``kind`` 'wall_log', ``columns``, ``rows``,
+    ``first_step``, ``last_step``.  Every data row is parsed, so a truncated, ragged,
+    non-numeric or non-finite row raises :class:`DumpError` as the readers do.
     """
     paths = expand_paths(path, "files")
     first = paths[0]
-    try:
-        if not _is_gzip(first):
-            with open(first, "rb") as fh:
-                head = fh.read(256).lstrip()
-            if head.startswith(b"#"):
-                log = read_wall_log(first)
-                out = {"kind": "wall_log", "path": first, "columns": list(log),
-                       "rows": int(len(next(iter(log.values()))))}
-                try:
-                    st = log[log.step_column()]
-                    out.update(first_step=int(st[0]), last_step=int(st[-1]))
-                except DumpError:
-                    pass
-                return out
-    except OSError:
-        pass
+    if _head(first).lstrip().startswith(b"#"):
+        log = read_wall_log(first)
+        out = {"kind": "wall_log", "path": first, "columns": list(log),
+               "rows": int(len(next(iter(log.values()))))}
+        try:
+            st = log[log.step_column()]
+            out.update(first_step=int(st[0]), last_step=int(st[-1]))
+        except DumpError:
+            pass
+        return out
     s = _Stream(paths, None, "dump", check_order=False)
     steps, rows, h0 = [], [], None
     try:
@@ -1243,7 +1312,7 @@ def info(path: Files) -> dict:
                                 f"{h0.kind} frames")
             steps.append(h.step)
             rows.append(h.n)
-            s.skip(h)
+            s.read(h)                   # validates every row (count, width, numbers)
     finally:
         s.close()
     out = {"kind": h0.kind, "path": ", ".join(paths) if len(paths) <= 3 else

@@ -46,14 +46,19 @@ Mapping to :class:`cg.Frame`: ``pair_i``/``pair_j`` = indices of ``inter_id1``/`
 positions otherwise), ``wall_id`` = ``wall_body``, ``wall_force`` = ``wall_force_on_particle``.
 
 Every bad input raises :class:`DumpError` with a message starting with the file path: missing
-file, not an npz archive, a missing array (named), a wrong shape or dtype, a non-finite value
-(array and row), duplicate ids, a contact naming an id that is not in ``ids`` (array, row, id),
-non-positive radius or mass, branches that do not match the positions.
+file, not an npz archive, a damaged archive member, a missing array (named), a wrong shape or
+dtype, a non-finite value (array and row), a non-integer or out-of-range id or step, negative or
+duplicate ids, a contact naming an id that is not in ``ids`` (array, row, id), non-positive
+radius or mass, a box with lower bound above upper bound, branches that do not match the
+positions (tests/test_fuzz.py feeds it arbitrary and damaged archives).
 """
 from __future__ import annotations
 
 import os
+import tokenize
+import warnings
 import zipfile
+import zlib
 from typing import Iterable, Iterator, Optional, Sequence, Union
 
 import numpy as np
@@ -88,6 +93,18 @@ _OPTIONAL = {
     "walls_pos": ((6, 3), "f"), "walls_vel": ((6, 3), "f"), "walls_force": ((6, 3), "f"),
 }
 _BRANCH_RTOL = 1e-9
+#: what reading a damaged archive member can raise (zipfile, zlib, numpy's .npy header parser)
+_READ_ERRORS = (ValueError, TypeError, OSError, EOFError, zipfile.BadZipFile, KeyError,
+                zlib.error, NotImplementedError, RuntimeError, MemoryError, OverflowError,
+                SyntaxError, tokenize.TokenError)
+
+
+def _load(what):
+    """``what()`` (a numpy read) with numpy's notices about odd headers silenced: the arrays
+    are checked afterwards, and a warning must not stand in for the DumpError."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return what()
 
 
 def _as_wall_log(wall_log):
@@ -105,22 +122,30 @@ class _Archive:
     def __init__(self, path: PathLike):
         self.path = os.fspath(path)
         try:
-            z = np.load(self.path, allow_pickle=False)
+            fh = open(self.path, "rb")
         except FileNotFoundError:
             raise DumpError(f"{self.path}: no such file") from None
         except IsADirectoryError:
             raise DumpError(f"{self.path}: is a directory, not a frame file") from None
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
-            raise DumpError(f"{self.path}: not a YADE frame (.npz) archive ({e})") from None
+        except OSError as e:
+            raise DumpError(f"{self.path}: cannot open ({e.strerror or e})") from None
+        try:                        # our own handle, so that a broken archive leaks none
+            z = _load(lambda: np.load(fh, allow_pickle=False))
+        except _READ_ERRORS as e:
+            fh.close()
+            raise DumpError(f"{self.path}: not a YADE frame (.npz) archive ({_why(e)})") from None
         if not isinstance(z, np.lib.npyio.NpzFile):
+            fh.close()
             raise DumpError(f"{self.path}: not a YADE frame archive (a single .npy array, "
                             "not an .npz archive)")
+        self._fh = fh
         self.z = z
         self.names = set(z.files)
         self.sizes = {}
 
     def close(self):
         self.z.close()
+        self._fh.close()
 
     def __enter__(self):
         return self
@@ -131,16 +156,19 @@ class _Archive:
     def has(self, name):
         return name in self.names
 
+    def read(self, name):
+        try:
+            return _load(lambda: self.z[name])
+        except _READ_ERRORS as e:
+            raise DumpError(f"{self.path}: array {name!r} cannot be read ({_why(e)})") from None
+
     def get(self, name, shape, kind, required=True):
         if name not in self.names:
             if not required:
                 return None
             raise DumpError(f"{self.path}: missing array {name!r} (the archive holds: "
                             f"{' '.join(sorted(self.names))})")
-        try:
-            a = self.z[name]
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile, KeyError) as e:
-            raise DumpError(f"{self.path}: array {name!r} cannot be read ({e})") from None
+        a = self.read(name)
         if kind == "?":
             if a.dtype.kind not in "biuf":
                 raise DumpError(f"{self.path}: array {name!r} has dtype {a.dtype}, expected bool")
@@ -163,20 +191,25 @@ class _Archive:
                     why = f"; {s} = {self.sizes[s][0]} from {self.sizes[s][1]!r}"
                     break
             raise DumpError(f"{self.path}: array {name!r} has shape {a.shape}, expected {exp}{why}")
+        if kind in "fb":
+            with np.errstate(over="ignore"):        # float128 beyond float64: inf, caught below
+                a = a.astype(np.float64)
         if kind != "b" and a.dtype.kind == "f" and a.size and not np.isfinite(a).all():
             flat = a.reshape(a.shape[0], -1) if a.ndim else a.reshape(1, 1)
             row = int(np.argwhere(~np.isfinite(flat))[0, 0])
             where = f" (row {row})" if a.ndim else ""
             raise DumpError(f"{self.path}: array {name!r} holds a non-finite value{where}")
         if kind == "i":
-            if a.dtype.kind == "f":
-                if np.any(a != np.round(a)):
-                    row = int(np.argwhere((a != np.round(a)).reshape(max(a.size, 1), -1))[0, 0])
-                    raise DumpError(f"{self.path}: array {name!r} holds a non-integer value "
-                                    f"(row {row})")
+            frac = (a != np.round(a)) if a.dtype.kind == "f" else np.zeros(a.shape, bool)
+            big = (np.abs(a) > 2.0 ** 53) if a.dtype.kind == "f" else (
+                a > np.iinfo(np.int64).max if a.dtype.kind == "u" else np.zeros(a.shape, bool))
+            for bad, what in ((frac, "a non-integer value"),
+                              (big, "a value too large to be an integer id or step")):
+                if np.any(bad):
+                    row = int(np.argwhere(bad.reshape(max(a.size, 1), -1))[0, 0])
+                    where = f" (row {row})" if a.ndim else ""
+                    raise DumpError(f"{self.path}: array {name!r} holds {what}{where}")
             a = a.astype(np.int64)
-        elif kind in "fb":
-            a = a.astype(np.float64)
         elif kind == "?":
             a = a.astype(bool)
         return a
@@ -191,14 +224,21 @@ def load_arrays(path: PathLike) -> dict:
             if v is not None:
                 out[n] = v
         for n in ar.names - set(out):
-            out[n] = ar.z[n]
+            out[n] = ar.read(n)
     return out
+
+
+def _why(e: BaseException) -> str:
+    return str(e) or type(e).__name__
 
 
 def _index(path, ids_sorted, order, q, name):
     k = np.searchsorted(ids_sorted, q)
     k = np.clip(k, 0, max(ids_sorted.size - 1, 0))
-    bad = (ids_sorted.size == 0) | (ids_sorted[k] != q) if q.size else np.zeros(0, bool)
+    if not ids_sorted.size:
+        bad = np.ones(q.shape, bool)
+    else:
+        bad = ids_sorted[k] != q
     if np.any(bad):
         r = int(np.argmax(bad))
         raise DumpError(f"{path}: {name} row {r} names particle id {int(q[r])}, which is not in "
@@ -223,6 +263,11 @@ def _read(path, dt, log) -> Frame:
     if fmt is not None and str(fmt) != FORMAT:
         raise DumpError(f"{path}: format {str(fmt)!r} is not {FORMAT!r}")
     ids = a["ids"]
+    for name in ("ids", "wall_body"):
+        bad = np.nonzero(a[name] < 0)[0]
+        if bad.size:
+            raise DumpError(f"{path}: {name} row {int(bad[0])} is {int(a[name][bad[0]])}, not a "
+                            "non-negative body id")
     order = np.argsort(ids, kind="stable")
     ids_sorted = ids[order]
     if ids.size > 1 and np.any(ids_sorted[1:] == ids_sorted[:-1]):
@@ -243,9 +288,11 @@ def _read(path, dt, log) -> Frame:
     if any(periodic):
         pbranch = branch
     elif branch.size:
-        d = branch - (X[i] - X[j])
-        scale = max(float(np.abs(X).max()), float(np.abs(branch).max()), 1e-300)
-        err = np.abs(d).max(axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            d = branch - (X[i] - X[j])
+            scale = max(float(np.abs(X).max()), float(np.abs(branch).max()), 1e-300)
+            err = np.abs(d).max(axis=1)
+            err[~np.isfinite(err)] = np.inf
         if err.max() > _BRANCH_RTOL * scale:
             r = int(np.argmax(err))
             raise DumpError(f"{path}: inter_branch row {r} differs from pos[id1] - pos[id2] by "
@@ -254,6 +301,10 @@ def _read(path, dt, log) -> Frame:
     box = a["box"]
     if not np.all(np.isfinite(box)):
         box = None
+    elif np.any(box[:, 0] > box[:, 1]):
+        r = int(np.argmax(box[:, 0] > box[:, 1]))
+        raise DumpError(f"{path}: box row {r} is [{float(box[r, 0])!r}, {float(box[r, 1])!r}], "
+                        "lower bound above upper bound")
     step = int(a["step"])
     meta = {"engine": "yade", "format": FORMAT, "files": {"frame": path},
             "wall_names": WALL_NAMES}
