@@ -1,10 +1,20 @@
-"""Command line: ``cg fields`` (coarse-grain a dump series to VTK/NPZ) and ``cg info FILE``."""
+"""Command line: ``cg fields`` (coarse-grain a dump series to VTK/NPZ) and ``cg info FILE``.
+
+Every user error ends in one line ``cg: error: <file or --option>: <what is wrong>`` on
+stderr and exit status 2 (130 after Ctrl-C), without a traceback: options are checked with
+their names before any dump is read, the grid's memory is estimated before it is
+allocated, and the series is written into a hidden folder and moved into place at the end
+(:class:`cg.series.SeriesOutput`), so a run that fails leaves the output folder as it was.
+"""
 from __future__ import annotations
 
 import argparse
 import json
 import logging
+import math
+import os
 import re
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -13,13 +23,35 @@ import numpy as np
 
 log = logging.getLogger("cg")
 
+#: components per voxel of each field
+COMPONENTS = {"density": 1, "momentum": 3, "velocity": 3, "volume_fraction": 1, "displacement": 3,
+              "contact_stress": 9, "kinetic_stress": 9, "stress": 9, "pressure": 1,
+              "boundary_force": 3, "deformation_gradient": 9, "strain": 9,
+              "velocity_gradient": 9, "strain_rate": 9, "power_density": 1}
+_CONTACT_FIELDS = ("contact_stress", "stress", "pressure", "power_density")
+
+
+class CLIError(Exception):
+    """A user error of the command line: printed as ``cg: error: <message>``, exit status 2."""
+
+
+_NOTE: dict = {}          # what an interruption leaves behind, for the one-line message
+
+
+# ----------------------------------------------------------------------------------------
+# option values
+# ----------------------------------------------------------------------------------------
 
 def parse_length(text: str, unit_value: float | None, unit: str) -> tuple:
     """'1.5d' → (1.5·d, '1.5d'); '0.05' → (0.05, '0.05 m').  ``unit`` is 'd' or 'R'."""
     m = re.fullmatch(r"\s*([0-9.eE+-]+)\s*(\w*)\s*", text)
-    if not m:
+    try:
+        val = float(m.group(1)) if m else None
+    except ValueError:
+        val = None
+    if val is None:
         raise ValueError(f"cannot read length {text!r} (use a number in metres or e.g. 1.5{unit})")
-    val, suffix = float(m.group(1)), m.group(2)
+    suffix = m.group(2)
     if suffix == "":
         return val, f"{val:g} m"
     if suffix not in (unit, "m"):
@@ -30,16 +62,205 @@ def parse_length(text: str, unit_value: float | None, unit: str) -> tuple:
 
 
 def parse_vector(text):
-    v = [float(s) for s in text.split(",")]
-    if len(v) != 3:
-        raise ValueError(f"need three comma-separated numbers, got {text!r}")
+    try:
+        v = [float(s) for s in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise ValueError(f"need three comma-separated finite numbers x,y,z, got {text!r}")
     return np.array(v)
 
 
-def build_grid(kind, frame, spacing, n=50, center=None, plane="xz", thickness=3, pad=0.0):
+_UNITS = {"": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30, "t": 1 << 40}
+
+
+def parse_memory(text: str) -> int:
+    """'4G' → 4 GiB in bytes; K, M, G, T (powers of 1024, an optional 'iB' or 'B'), or bytes."""
+    m = re.fullmatch(r"\s*((?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)\s*([kKmMgGtT]?)(?:i?[bB])?\s*", text)
+    if not m:
+        raise ValueError(f"cannot read {text!r} (e.g. 4G, 500M or a number of bytes)")
+    v = float(m.group(1)) * _UNITS[m.group(2).lower()]
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"must be positive, got {text!r}")
+    return int(v)
+
+
+def fmt_bytes(n: float) -> str:
+    for unit, size in (("TiB", 1 << 40), ("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if n >= size:
+            v = n / size
+            return f"{v:.3g} {unit}" if v < 1e4 else f"{v:.3e} {unit}"
+    return f"{int(n)} bytes"
+
+
+def ram_bytes():
+    """Physical memory (or the cgroup's limit, if lower); None if unknown."""
+    total = None
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        pass
+    for f in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            v = Path(f).read_text().strip()
+        except OSError:
+            continue
+        if v.isdigit() and int(v) > 0:
+            total = int(v) if total is None else min(total, int(v))
+    return total
+
+
+def _type(fn):
+    """An argparse type from ``fn`` (ValueError → the option's message)."""
+    def conv(text):
+        try:
+            return fn(text)
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+    conv.__name__ = fn.__name__
+    return conv
+
+
+def _int(text):
+    try:
+        return int(text.strip())
+    except ValueError:
+        raise ValueError(f"{text!r} is not an integer") from None
+
+
+def _positive_int(text):
+    v = _int(text)
+    if v < 1:
+        raise ValueError(f"must be a positive integer, got {text!r}")
+    return v
+
+
+def _positive_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"must be a positive finite number, got {text!r}")
+    return v
+
+
+def _step_list(text):
+    out = []
+    for p in text.split(","):
+        if not p.strip():
+            continue
+        try:
+            s = int(p.strip())
+        except ValueError:
+            raise ValueError(f"{p.strip()!r} is not a TIMESTEP (comma-separated integers, "
+                             "e.g. 12000,12080)") from None
+        if s not in out:
+            out.append(s)
+    if not out:
+        raise ValueError(f"names no TIMESTEP: {text!r}")
+    return out
+
+
+def _reference(text):
+    t = text.strip().lower()
+    if t in ("first", "none"):
+        return t
+    try:
+        return int(t)
+    except ValueError:
+        raise ValueError(f"must be a TIMESTEP, 'first' or 'none', got {text!r}") from None
+
+
+def _block(text):
+    try:
+        v = [int(s) for s in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) not in (1, 3) or min(v) < 1:
+        raise ValueError(f"need one or three positive integers I,J,K, got {text!r}")
+    return v * 3 if len(v) == 1 else v
+
+
+def _length_type(unit, allow_zero=False):
+    def length(text):
+        val, _ = parse_length(text, 1.0, unit)
+        if not math.isfinite(val) or val < 0 or (val == 0 and not allow_zero):
+            raise ValueError(f"must be {'non-negative' if allow_zero else 'positive'} and "
+                             f"finite, got {text!r}")
+        return text
+    return length
+
+
+def _basename(text):
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", text or ""):
+        raise ValueError(f"must be a plain file name (letters, digits, _ . -), got {text!r}")
+    return text
+
+
+def _length(opt, text, unit_value, unit, allow_zero=False):
+    val, txt = parse_length(text, unit_value, unit)
+    if not math.isfinite(val) or val < 0 or (val == 0 and not allow_zero):
+        raise CLIError(f"{opt}: {text} is {val:g} m here; it must be "
+                       f"{'non-negative' if allow_zero else 'positive'} and finite")
+    return val, txt
+
+
+# ----------------------------------------------------------------------------------------
+# grids
+# ----------------------------------------------------------------------------------------
+
+def wall_box(walls):
+    """(3, 2) planes of the six walls of a wall-log row (``xlo_x``, ``xhi_x``, ``ylo_y``, ...),
+    or None where the row lacks one or they do not make a box."""
+    if not walls:
+        return None
+    try:
+        b = np.array([[float(walls[f"{a}lo_{a}"]), float(walls[f"{a}hi_{a}"])] for a in "xyz"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return b if np.isfinite(b).all() and np.all(b[:, 1] > b[:, 0]) else None
+
+
+def sample_bounds(frame, limit=None, gap=None):
+    """(3, 2) bounds of the sample that the default grids are placed on: the spheres of the
+    particles whose centres lie inside ``limit`` (the walls or the dump's box) and that belong,
+    along every axis, to the heaviest run of spheres without a gap wider than ``gap`` (a lone
+    particle far from the sample does not move the grid).  In a packing without such a
+    particle these are exactly :meth:`Frame.bounds`.  None if no particle is left."""
+    X, r, m = frame.positions, frame.radii, frame.masses
+    keep = np.ones(frame.n_particles, bool)
+    if limit is not None:
+        lim = np.asarray(limit, float)
+        with np.errstate(invalid="ignore"):
+            keep &= np.all((X >= lim[:, 0]) & (X <= lim[:, 1]), axis=1)
+    if gap is not None and math.isfinite(gap):
+        for a in range(3):
+            idx = np.flatnonzero(keep)
+            if idx.size < 2:
+                break
+            lo, hi = X[idx, a] - r[idx], X[idx, a] + r[idx]
+            order = np.argsort(lo, kind="stable")
+            reach = np.maximum.accumulate(hi[order])
+            label = np.concatenate([[0], np.cumsum(lo[order][1:] > reach[:-1] + gap)])
+            if label[-1] == 0:
+                continue
+            best = int(np.argmax(np.bincount(label, weights=m[idx][order])))
+            keep[:] = False
+            keep[idx[order[label == best]]] = True
+    if not keep.any():
+        return None
+    lo = (X[keep] - r[keep, None]).min(axis=0)
+    hi = (X[keep] + r[keep, None]).max(axis=0)
+    return np.stack([lo, hi], axis=1)
+
+
+def build_grid(kind, frame, spacing, n=50, center=None, plane="xz", thickness=3, pad=0.0,
+               bounds=None):
+    """The slab or box grid of ``cg fields`` (``bounds``: the sample's, default the particles')."""
     from .grid import Grid
 
-    b = frame.bounds()
+    b = frame.bounds() if bounds is None else np.asarray(bounds, float)
     c = 0.5 * (b[:, 0] + b[:, 1]) if center is None else np.asarray(center, float)
     if kind == "slab":
         return Grid.slab(c, spacing, n=n, thickness=thickness, plane=plane)
@@ -48,77 +269,310 @@ def build_grid(kind, frame, spacing, n=50, center=None, plane="xz", thickness=3,
     raise ValueError(f"--grid must be slab or box, not {kind!r}")
 
 
+def grid_shape(kind, bounds, spacing, n=50, plane="xz", thickness=3, pad=0.0):
+    """The grid's shape as floats (huge values allowed), for the memory estimate."""
+    if kind == "slab":
+        shape = [float(n)] * 3
+        shape[{"xz": 1, "xy": 2, "yz": 0}[plane]] = float(thickness)
+        return shape
+    b = np.asarray(bounds, float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        s = np.ceil((b[:, 1] - b[:, 0] + 2 * pad) / spacing - 1e-9)
+    return [max(1.0, float(v)) for v in s]
+
+
+def memory_estimate(n_voxels, fields, kernel, have_reference, block=None, average=False,
+                    workers=1):
+    """(bytes, arrays): the float64 arrays per voxel one frame holds at its peak, times the
+    voxels and 8 bytes: the fields, the loops' accumulators (one private grid per chunk and
+    their sum, see cg._core), the copy VTK writes and, with ``average``, the running sums.
+    With ``block`` the accumulators cover one block; ``workers`` frames run at once."""
+    from . import _core
+
+    want = set(fields)
+    C = sum(COMPONENTS.get(f, 9) for f in fields)
+    grad = bool(want & {"deformation_gradient", "strain", "velocity_gradient", "strain_rate",
+                        "power_density"})
+    need_p = bool(want & {"momentum", "velocity", "kinetic_stress", "stress", "pressure",
+                          "velocity_gradient", "strain_rate", "power_density"})
+    need_u = bool(want & {"displacement", "deformation_gradient", "strain"}) and have_reference
+    cols = 1 + 3 * need_p + 3 * need_u
+    P = cols + 3 * cols * grad + ("volume_fraction" in want) + 6 * bool(
+        want & {"kinetic_stress", "stress", "pressure", "power_density"})
+    V = float(n_voxels)
+    Vb = min(V, float(np.prod(block))) if block else V
+    k = min(_core.NCHUNK, max(1, int(_core.CHUNK_BUDGET_BYTES // max(8 * Vb * P, 1))))
+    compute = max((k + 1) * P, P + C + 27, (k + 1) * 9 + C)
+    write = 2 * C + 9
+    total = V * write + Vb * compute if block else V * max(compute, write)
+    total *= max(1, int(workers))
+    if average:
+        total += V * 3 * C
+    return 8.0 * total, max(1, round(total / V))
+
+
+def check_memory(a, grid_txt, n_voxels, fields, kernel, have_reference, workers):
+    limit = a.max_memory
+    source = "--max-memory"
+    if limit is None:
+        ram = ram_bytes()
+        if ram is None:
+            return
+        limit, source = ram // 2, "half the RAM"
+    need, arrays = memory_estimate(n_voxels, fields, kernel, have_reference, block=a.block,
+                                   average=a.average, workers=workers)
+    if need <= limit:
+        return
+    per = f"{n_voxels:,.0f} voxels x {arrays} arrays x 8 bytes" + (
+        f" x {workers} workers" if workers > 1 else "")
+    hint = "a coarser --voxel" + (", a smaller --n" if a.grid == "slab" else ", a smaller --pad")
+    hint += ", fewer --fields" + ("" if a.block else ", --block 64") + (
+        ", fewer --workers" if workers > 1 else "")
+    raise CLIError(f"--max-memory: the {grid_txt} grid needs about {fmt_bytes(need)} ({per}), "
+                   f"more than {fmt_bytes(limit)} ({source}); use {hint} or a larger --max-memory")
+
+
+# ----------------------------------------------------------------------------------------
+# cg fields
+# ----------------------------------------------------------------------------------------
+
+def _list_steps(steps, k=6):
+    return ", ".join(map(str, steps[:k])) + (f", ... {steps[-1]}" if len(steps) > k else "")
+
+
+def _frame_steps(a, engine):
+    """The particle frames' steps, with frames of the same TIMESTEP in two files refused."""
+    from . import io
+    from .series import SeriesSpec, list_spec_step_files
+
+    frames = list_spec_step_files(SeriesSpec(particles=a.particles, engine=engine, dt=a.dt))
+    if not frames:
+        raise io.DumpError(f"{a.particles}: no particle frames")
+    seen = {}
+    for step, path, line in frames:
+        if step in seen:
+            p0, l0 = seen[step]
+            if p0 == path:
+                raise io.DumpError(f"{path}: line {line}: TIMESTEP {step} again (its first "
+                                   f"frame at line {l0}); each frame must have its own step")
+            raise io.DumpError(f"{path}: TIMESTEP {step} is also in {p0}: --particles "
+                               f"{a.particles!r} matches both (a dump and its .gz copy?); give a "
+                               "pattern that matches one of them")
+        seen[step] = (path, line)
+    return [s for s, _, _ in frames]
+
+
+def _no_twin_files(opt, pattern, what):
+    """A pattern matching both ``X`` and ``X.gz`` reads every frame twice."""
+    from . import io
+
+    if not pattern:
+        return
+    paths = io.expand_paths(pattern, what)
+    have = set(paths)
+    for p in paths:
+        if p + ".gz" in have:
+            raise io.DumpError(f"{p}.gz: holds the frames of {p} again: {opt} {pattern!r} matches "
+                               "both; give a pattern that matches one of them")
+
+
+def _select(a, steps):
+    sel = steps[:: a.every]
+    if a.steps:
+        have = set(steps)
+        missing = [s for s in a.steps if s not in have]
+        if missing:
+            raise CLIError(f"--steps: no particle frame at TIMESTEP "
+                           f"{', '.join(map(str, missing[:10]))} (the dumps hold "
+                           f"{len(steps)} frame{'s' if len(steps) != 1 else ''}: "
+                           f"{_list_steps(steps)})")
+        keep = set(sel)
+        dropped = [s for s in a.steps if s not in keep]
+        if dropped:
+            raise CLIError(f"--steps: TIMESTEP {', '.join(map(str, dropped[:10]))} is not among "
+                           f"the frames --every {a.every} keeps")
+        wanted = set(a.steps)
+        sel = [s for s in sel if s in wanted]
+    return sel
+
+
+def _warn_outside(first, grid, kind, plane, cutoff):
+    X = first.positions
+    if not len(X):
+        return
+    b = grid.bounds
+    axes = [a for a in range(3) if not (kind == "slab" and a == {"xz": 1, "xy": 2, "yz": 0}[plane])]
+    out = ~np.all((X[:, axes] >= b[axes, 0]) & (X[:, axes] <= b[axes, 1]), axis=1)
+    near = np.all((X >= b[:, 0] - cutoff) & (X <= b[:, 1] + cutoff), axis=1)
+    where = f"TIMESTEP {first.step}"
+    if not near.any():
+        log.warning("no particle of %s is within the kernel cutoff of the %s grid: every field "
+                    "will be empty (check --center and --grid)", where, kind)
+    elif out.any():
+        log.warning("%d of %d particles of %s lie outside the %s grid%s: the fields do not "
+                    "cover them", int(out.sum()), len(X), where, kind,
+                    " (in its plane)" if kind == "slab" else "")
+
+
 def cmd_fields(a) -> int:
     from . import io
     from .fields import resolve_fields
     from .kernel import make_kernel
-    from .series import SeriesSpec, iter_spec_frames, list_spec_steps, run_series
-    from .vtk import atomic_path
+    from .series import (PARAM_KEYS, SeriesOutput, SeriesSpec, check_output_path,
+                         iter_spec_frames, run_series)
 
     out = Path(a.output)
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_path(out)
     engine = a.engine or ("yade" if a.particles.endswith(".npz") else "liggghts")
-    probe = SeriesSpec(particles=a.particles, engine=engine, dt=a.dt)
-    steps = list_spec_steps(probe)
-    if not steps:
-        raise io.DumpError(f"{a.particles}: no particle frames")
-    sel = steps[:: a.every]
-    if a.steps:
-        wanted = {int(s) for s in a.steps.split(",")}
-        sel = [s for s in sel if s in wanted]
-    rkw = dict(dt=a.dt, pair_keywords=a.pair_keywords.split() if a.pair_keywords else None,
-               wall_keywords=a.wall_keywords.split() if a.wall_keywords else None,
-               wall_log=a.wall_log)
-    # reference (X(0)) and geometry from the reference frame
-    ref_step = steps[0] if a.reference_step in (None, "first") else (
-        None if a.reference_step == "none" else int(a.reference_step))
-    first = next(iter_spec_frames(probe, [ref_step if ref_step is not None else sel[0]], contacts=False))
+    for opt, val in (("--particles", a.particles), ("--contacts", a.contacts),
+                     ("--walls", a.walls), ("--wall-log", a.wall_log)):
+        if val is not None and os.path.isdir(val):
+            raise CLIError(f"{opt}: {val} is a folder; give a file or a pattern such as "
+                           f"{os.path.join(val, 'part.*.dump')!r}")
+    if a.workers > 1 and a.scheduler:
+        raise CLIError("--workers, --scheduler: give one of them")
+    steps = _frame_steps(a, engine)
+    _no_twin_files("--contacts", a.contacts, "contact files")
+    _no_twin_files("--walls", a.walls, "wall-contact files")
+    sel = _select(a, steps)
+    wall_log = io.read_wall_log(a.wall_log) if a.wall_log else None
+    if a.reference_step == "first":
+        ref_step = steps[0]
+    elif a.reference_step == "none":
+        ref_step = None
+    else:
+        ref_step = a.reference_step
+        if ref_step not in set(steps):
+            raise CLIError(f"--reference-step: no particle frame at TIMESTEP {ref_step} (the "
+                           f"dumps hold {len(steps)} frames: {_list_steps(steps)})")
+    probe = SeriesSpec(particles=a.particles, engine=engine, dt=a.dt, wall_log=a.wall_log)
+    first = next(iter_spec_frames(probe, [ref_step if ref_step is not None else sel[0]],
+                                  contacts=False))
     reference = first if ref_step is not None else None
-    d = first.mean_diameter()
-    width, width_txt = parse_length(a.width, d, "d")
+    empty = first.n_particles == 0
+    d = first.mean_diameter() if not empty else float("nan")
+    if empty and not re.fullmatch(r"\s*[0-9.eE+-]+\s*m?\s*", a.width):
+        raise io.DumpError(f"{first.source}: TIMESTEP {first.step} has no particles, so --width "
+                           f"{a.width} (a multiple of their mean diameter) is unknown; give "
+                           "--width in metres, or another --reference-step")
+    width, width_txt = _length("--width", a.width, d, "d")
     kernel = make_kernel(a.kernel, width)
-    spacing, voxel_txt = parse_length(a.voxel, kernel.width, "R")
-    pad, _ = parse_length(a.pad, kernel.width, "R")
-    grid = build_grid(a.grid, first, spacing, n=a.n, center=parse_vector(a.center) if a.center else None,
-                      plane=a.plane, pad=pad)
-    fields = resolve_fields(a.fields, reference is not None, kernel)
-    run = {
-        "command": " ".join(sys.argv), "engine": engine, "particles": a.particles, "contacts": a.contacts,
-        "walls": a.walls, "wall_log": a.wall_log, "reference_step": ref_step,
-        "mean_diameter": d, "width": kernel.width, "width_spec": width_txt, "voxel_spec": voxel_txt,
-        "grid_kind": a.grid, "frames": len(sel), "steps": sel, **kernel.as_dict(),
-        "grid": grid.as_dict(), "fields": fields,
+    spacing, voxel_txt = _length("--voxel", a.voxel, kernel.width, "R")
+    pad, _ = _length("--pad", a.pad, kernel.width, "R", allow_zero=True)
+    try:
+        fields = resolve_fields(a.fields, reference is not None, kernel)
+    except ValueError as e:
+        raise CLIError(f"--fields: {e}") from None
+    if not fields:
+        raise CLIError("--fields: names no field")
+
+    # the sample: particles inside the walls (wall log) or the dump's box, a lone far one aside
+    walls = wall_box(first.walls or (wall_log.row(first.step)[0] if wall_log is not None else None))
+    box = first.box if first.box is not None and np.isfinite(first.box).all() else None
+    limit = walls if walls is not None else box
+    bounds = sample_bounds(first, limit, gap=kernel.cutoff)
+    if bounds is None:
+        bounds = limit
+    if bounds is None and (a.grid == "box" or a.center is None):
+        raise io.DumpError(f"{first.source}: TIMESTEP {first.step} has no particles inside its "
+                           "box or walls to place the grid on; give --grid slab --center x,y,z")
+    if bounds is None:
+        bounds = np.stack([a.center, a.center], axis=1)
+    shape_f = grid_shape(a.grid, bounds, spacing, n=a.n, plane=a.plane, pad=pad)
+    n_voxels = float(np.prod(shape_f))
+    grid_txt = f"{a.grid} " + " x ".join(f"{v:.0f}" for v in shape_f)
+    local_workers = a.workers if not a.scheduler else 1
+    check_memory(a, grid_txt, n_voxels, fields, kernel, reference is not None, local_workers)
+    _NOTE["grid"] = f"the {grid_txt} grid ({n_voxels:,.0f} voxels)"
+    grid = build_grid(a.grid, first, spacing, n=a.n, center=a.center, plane=a.plane, pad=pad,
+                      bounds=bounds)
+    _warn_outside(first, grid, a.grid, a.plane, kernel.cutoff)
+    if engine == "liggghts" and not a.contacts and set(fields) & set(_CONTACT_FIELDS):
+        log.warning("stress without --contacts: %s hold %s; give --contacts "
+                    "'post/contacts.*.dump' (compute pair/gran/local)",
+                    ", ".join(f for f in fields if f in _CONTACT_FIELDS),
+                    "the wall contacts and the kinetic part only" if a.walls else
+                    "the kinetic part only")
+
+    def absolute(p):
+        return os.path.abspath(p) if p else None
+
+    record = {
+        "command": "cg " + shlex.join(a.argv) if a.argv is not None else " ".join(sys.argv),
+        "engine": engine, "particles": a.particles, "contacts": a.contacts,
+        "walls": a.walls, "wall_log": a.wall_log,
+        "files": {"particles": absolute(a.particles), "contacts": absolute(a.contacts),
+                  "walls": absolute(a.walls), "wall_log": absolute(a.wall_log)},
+        "dt": a.dt, "pair_keywords": a.pair_keywords, "wall_keywords": a.wall_keywords,
+        "reference_step": ref_step, "mean_diameter": d, "width": kernel.width,
+        "width_spec": width_txt, "voxel_spec": voxel_txt, "grid_kind": a.grid,
+        "frames": len(sel), "steps": sel, **kernel.as_dict(), "grid": grid.as_dict(),
+        "fields": fields, "basename": a.basename, "block": a.block, "average": a.average,
     }
-    with atomic_path(out / "run.json") as tmp:
-        Path(tmp).write_text(json.dumps(run, indent=2))
+    if math.isnan(d):
+        record["mean_diameter"] = None
+    params = {k: record[k] for k in PARAM_KEYS}
+    series = SeriesOutput(out, a.basename, params, sel, resume=a.resume, overwrite=a.overwrite)
+    series.check()
     log.info("cg fields: %d frames, %s kernel R = %.4g m (%s, d = %.4g m), cutoff %.4g m, "
              "%s grid %s, voxel %.4g m, %d fields -> %s", len(sel), kernel.name, kernel.width,
              width_txt, d, kernel.cutoff, a.grid, "x".join(map(str, grid.shape)), spacing,
              len(fields), out)
+    stage = series.prepare()
+    _NOTE["interrupt"] = (f"nothing in {out} was replaced; the frames done are kept in "
+                          f"{stage} for --resume")
     spec = SeriesSpec(particles=a.particles, contacts=a.contacts, walls=a.walls, wall_log=a.wall_log,
-                      dt=a.dt, pair_keywords=rkw["pair_keywords"], wall_keywords=rkw["wall_keywords"],
+                      dt=a.dt, pair_keywords=a.pair_keywords.split() if a.pair_keywords else None,
+                      wall_keywords=a.wall_keywords.split() if a.wall_keywords else None,
                       reference_step=ref_step, kernel=kernel.as_dict(), grid=grid.as_dict(),
-                      fields=fields, out=str(out), basename=a.basename, engine=engine,
-                      block=[int(v) for v in a.block.split(",")] if a.block else None)
+                      fields=fields, out=stage, basename=a.basename, engine=engine,
+                      block=a.block)
     t0 = time.perf_counter()
-    res = run_series(spec, sel, workers=a.workers, scheduler=a.scheduler, resume=a.resume,
-                     average=a.average, progress=not a.quiet, dashboard=a.dashboard)
-    log.info("wrote %d frames (%d skipped) in %.1f s: %s", len(res["written"]), res["skipped"],
-             time.perf_counter() - t0, res["pvd"])
+    try:
+        res = run_series(spec, sel, workers=a.workers, scheduler=a.scheduler, resume=True,
+                         average=a.average, progress=not a.quiet, dashboard=a.dashboard,
+                         quiet=a.quiet)
+    except ConnectionError as e:
+        if a.scheduler and str(e).startswith("cannot connect"):
+            raise CLIError(f"--scheduler: {e}") from None
+        raise
+    record.update(written=len(res["written"]), reused=res["skipped"])
+    _NOTE["interrupt"] = (f"{out} may lack its run.json now (interrupted while moving the "
+                          "series in); rerun with --resume")
+    pvd = series.commit(record)
+    _NOTE.pop("interrupt", None)
+    if series.redone:
+        log.info("resume: redid %d frames that did not read back complete", len(series.redone))
+    log.info("wrote %d frames (%d kept) in %.1f s: %s", len(res["written"]), res["skipped"],
+             time.perf_counter() - t0, pvd)
     return 0
 
 
 def cmd_info(a) -> int:
     from . import io
 
+    if os.path.isdir(a.file):
+        raise CLIError(f"{a.file}: is a folder, not a dump file or wall log")
     res = io.info(a.file)
     print(json.dumps(res, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
     return 0
 
 
+# ----------------------------------------------------------------------------------------
+# parser and main
+# ----------------------------------------------------------------------------------------
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as one ``--option: what`` line (no usage block)."""
+
+    def error(self, message):
+        m = re.match(r"argument ([^:]+): (.*)", message, re.S)
+        raise CLIError(f"{m.group(1)}: {m.group(2)}" if m else message)
+
+
 def make_parser():
-    ap = argparse.ArgumentParser(prog="cg", description="Coarse-grained continuum fields from DEM dumps")
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    ap = _Parser(prog="cg", description="Coarse-grained continuum fields from DEM dumps")
+    sub = ap.add_subparsers(dest="cmd", required=True, metavar="{fields,info}")
     f = sub.add_parser("fields", help="coarse-grain a dump series into VTK (.vti + .pvd) and .npz")
     f.add_argument("--particles", required=True, help="LIGGGHTS dump custom files (glob), e.g. "
                    "'post/part.*.dump', or YADE frame archives 'post/frame_*.npz'")
@@ -126,37 +580,51 @@ def make_parser():
                    help="file format (default: yade for .npz, else liggghts)")
     f.add_argument("--contacts", help="dump local of compute pair/gran/local (glob)")
     f.add_argument("--walls", help="dump local of compute wall/gran/local (glob)")
-    f.add_argument("--wall-log", help="fix print wall log (attached to frame metadata)")
-    f.add_argument("--reference-step", default="first",
+    f.add_argument("--wall-log", help="fix print wall log (attached to frame metadata; its "
+                   "walls bound the sample the default grids are placed on)")
+    f.add_argument("--reference-step", default="first", type=_type(_reference),
                    help="step of X(0) for displacement/strain: a step, 'first' (default) or 'none'")
-    f.add_argument("--width", default="1.5d", help="kernel width R: e.g. 1.5d (d = mass-weighted mean "
-                   "diameter, default) or metres")
-    f.add_argument("--kernel", default="gaussian", help="gaussian (default), lucy or heaviside")
+    f.add_argument("--width", default="1.5d", type=_type(_length_type("d")),
+                   help="kernel width R: e.g. 1.5d (d = mass-weighted mean diameter, default) or metres")
+    f.add_argument("--kernel", default="gaussian", type=str.lower,
+                   choices=["gaussian", "lucy", "heaviside"], help="gaussian (default), lucy or heaviside")
     f.add_argument("--grid", default="slab", choices=["slab", "box"],
                    help="slab: N x 3 x N in the xz-plane through the sample centre; box: full 3-D")
-    f.add_argument("--voxel", default="0.5R", help="voxel edge L: e.g. 0.5R (default) or metres")
-    f.add_argument("--pad", default="0", help="box grid: margin around the particles, e.g. 3R "
-                   "(the cutoff: then the grid holds all the mass) or metres")
-    f.add_argument("--n", type=int, default=50, help="slab voxels along each in-plane axis (50)")
+    f.add_argument("--voxel", default="0.5R", type=_type(_length_type("R")),
+                   help="voxel edge L: e.g. 0.5R (default) or metres")
+    f.add_argument("--pad", default="0", type=_type(_length_type("R", allow_zero=True)),
+                   help="box grid: margin around the particles, e.g. 3R (the cutoff: then the "
+                   "grid holds all the mass) or metres")
+    f.add_argument("--n", type=_type(_positive_int), default=50,
+                   help="slab voxels along each in-plane axis (50)")
     f.add_argument("--plane", default="xz", choices=["xz", "xy", "yz"])
-    f.add_argument("--center", help="slab centre x,y,z (default: centre of the particles)")
+    f.add_argument("--center", type=_type(parse_vector),
+                   help="slab centre x,y,z (default: centre of the sample)")
     f.add_argument("--fields", help="comma-separated fields or groups (mass, deformation, stresses, rates)")
-    f.add_argument("--dt", type=float, help="timestep, to turn steps into times")
-    f.add_argument("--every", type=int, default=1, help="use every n-th frame")
-    f.add_argument("--steps", help="comma-separated steps to process")
+    f.add_argument("--dt", type=_type(_positive_float), help="timestep, to turn steps into times")
+    f.add_argument("--every", type=_type(_positive_int), default=1, help="use every n-th frame")
+    f.add_argument("--steps", type=_type(_step_list), help="comma-separated steps to process")
     f.add_argument("--pair-keywords", help="keywords of compute pair/gran/local, e.g. 'pos id force contactPoint'")
     f.add_argument("--wall-keywords", help="keywords of compute wall/gran/local, e.g. 'pos id force'")
-    f.add_argument("--resume", action="store_true", help="skip frames already written")
-    f.add_argument("--workers", type=int, default=1,
+    f.add_argument("--resume", action="store_true",
+                   help="keep the frames already written (each read back and checked) and do "
+                   "the rest; the parameters must be those of OUT/run.json")
+    f.add_argument("--overwrite", action="store_true",
+                   help="replace a different series in OUT (without it such a folder is refused)")
+    f.add_argument("--max-memory", type=_type(parse_memory),
+                   help="refuse grids estimated to need more, e.g. 4G or 500M (default: half the RAM)")
+    f.add_argument("--workers", type=_type(_positive_int), default=1,
                    help="frames in parallel on a loopback Dask LocalCluster of N processes")
     f.add_argument("--scheduler", help="address of an existing Dask scheduler (instead of --workers)")
     f.add_argument("--dashboard", action="store_true", help="Dask dashboard on 127.0.0.1 (free port)")
-    f.add_argument("--block", help="split each frame's grid into blocks of at most I,J,K voxels "
+    f.add_argument("--block", type=_type(_block),
+                   help="split each frame's grid into blocks of at most I,J,K voxels "
                    "(bounded memory for very large frames)")
     f.add_argument("--average", action="store_true",
                    help="also write the time average over the frames (basename_mean.vti/.npz)")
-    f.add_argument("--basename", default="cg")
-    f.add_argument("-q", "--quiet", action="store_true")
+    f.add_argument("--basename", default="cg", type=_type(_basename))
+    f.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress bar and no info lines (warnings and errors only; Dask's logs off)")
     f.add_argument("-o", "--output", required=True, help="output folder")
     f.set_defaults(func=cmd_fields)
     i = sub.add_parser("info", help="what a dump file holds (frames, particles, columns)")
@@ -165,18 +633,59 @@ def make_parser():
     return ap
 
 
+def _os_message(e: OSError) -> str:
+    if e.filename is not None and e.strerror:
+        return f"{os.fspath(e.filename)}: {e.strerror}"
+    return str(e) or type(e).__name__
+
+
 def main(argv=None) -> int:
-    a = make_parser().parse_args(argv)
-    logging.basicConfig(level=logging.WARNING if getattr(a, "quiet", False) else logging.INFO,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        note = _NOTE.pop("interrupt", None)
+        print("cg: error: interrupted (Ctrl-C)" + (f"; {note}" if note else ""), file=sys.stderr)
+        return 130
+
+
+def _main(argv) -> int:
     from .frame import FrameError
     from .io import DumpError
 
+    _NOTE.clear()
+
+    def fail(msg):
+        print(f"cg: error: {msg}", file=sys.stderr)
+        return 2
+
+    try:
+        a = make_parser().parse_args(argv)
+    except CLIError as e:
+        return fail(e)
+    a.argv = None if argv is None else list(argv)
+    logging.basicConfig(level=logging.WARNING if getattr(a, "quiet", False) else logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         return a.func(a)
-    except (DumpError, FrameError, ValueError) as e:
-        print(f"cg: error: {e}", file=sys.stderr)
-        return 2
+    except (CLIError, DumpError, FrameError, ValueError) as e:
+        return fail(e)
+    except MemoryError:
+        where = _NOTE.get("grid")
+        return fail(f"out of memory{' on ' + where if where else ''}; use a coarser --voxel, "
+                    "--block or a smaller --max-memory to be warned earlier")
+    except BrokenPipeError:
+        try:                                    # e.g. `cg info FILE | head`
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 0
+    except OSError as e:
+        return fail(_os_message(e))
+    except Exception as e:
+        if type(e).__name__ == "KilledWorker":      # distributed: the workers running a frame died
+            return fail(f"a Dask worker died while computing a frame ({e}); out of memory? "
+                        "see --max-memory and --block")
+        raise
 
 
 if __name__ == "__main__":

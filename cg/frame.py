@@ -15,8 +15,22 @@ class FrameError(ValueError):
     """Raised when a frame's arrays are inconsistent (shape, NaN, index range)."""
 
 
+def _numeric(name, a, dtype, source):
+    """``a`` as a contiguous ``dtype`` array; FrameError for strings, objects that are not
+    numbers and complex values (numpy would parse '1.5', drop imaginary parts or fail with
+    a bare ValueError)."""
+    raw = np.asarray(a) if not isinstance(a, np.ndarray) else a
+    if raw.dtype.kind in "USVc":
+        what = {"U": "strings", "S": "bytes", "V": "records", "c": "complex numbers"}[raw.dtype.kind]
+        raise FrameError(f"{source}: {name} holds {what}, expected real numbers")
+    try:
+        return np.ascontiguousarray(raw, dtype=dtype)
+    except (TypeError, ValueError, OverflowError) as e:
+        raise FrameError(f"{source}: {name} does not hold numbers ({e})") from None
+
+
 def _arr(name, a, shape_tail, dtype, source, n=None):
-    a = np.ascontiguousarray(a, dtype=dtype)
+    a = _numeric(name, a, dtype, source)
     if a.ndim != 1 + len(shape_tail) or tuple(a.shape[1:]) != tuple(shape_tail):
         want = "(n" + "".join(f", {s}" for s in shape_tail) + ")"
         raise FrameError(f"{source}: {name} has shape {a.shape}, expected {want}")
@@ -28,12 +42,23 @@ def _arr(name, a, shape_tail, dtype, source, n=None):
     return a
 
 
-def _index(name, a, n_particles, source):
+def _integers(name, a, source, what="particle indices"):
+    """``a`` as contiguous int64; FrameError for non-integral, non-finite or non-numeric values."""
     a = np.asarray(a)
+    if a.dtype.kind in "USVcO":
+        if a.dtype.kind != "O":
+            raise FrameError(f"{source}: {name} holds non-numeric values, expected {what}")
+        a = _numeric(name, a, np.float64, source)
     if a.size and a.dtype.kind == "f":
         if not np.all(np.isfinite(a)) or np.any(a != np.round(a)):
-            raise FrameError(f"{source}: {name} holds non-integer particle indices")
-    a = np.ascontiguousarray(a, dtype=np.int64)
+            raise FrameError(f"{source}: {name} holds non-integer {what}")
+        if np.any(np.abs(a) >= 2.0 ** 63):
+            raise FrameError(f"{source}: {name} holds {what} too large for 64-bit integers")
+    return np.ascontiguousarray(a, dtype=np.int64)
+
+
+def _index(name, a, n_particles, source):
+    a = _integers(name, a, source)
     if a.ndim != 1:
         raise FrameError(f"{source}: {name} must be 1-D, has shape {a.shape}")
     if a.size and (a.min() < 0 or a.max() >= n_particles):
@@ -134,14 +159,39 @@ class Frame:
         self.wall_point = _arr("wall_point", self.wall_point, (3,), np.float64, src, mw)
         if self.wall_id is None:
             self.wall_id = np.zeros(mw, np.int64)
-        self.wall_id = np.ascontiguousarray(self.wall_id, dtype=np.int64)
+        self.wall_id = _integers("wall_id", self.wall_id, src, "wall ids")
         if self.wall_id.shape != (mw,):
             raise FrameError(f"{src}: wall_id has shape {self.wall_id.shape}, expected ({mw},)")
-        if self.box is not None:
-            self.box = np.asarray(self.box, dtype=np.float64).reshape(3, 2)
         self.periodic = tuple(bool(p) for p in self.periodic)
         if len(self.periodic) != 3:
             raise FrameError(f"{src}: periodic must hold 3 flags, got {len(self.periodic)}")
+        if self.box is not None:
+            box = _numeric("box", self.box, np.float64, src)
+            if box.size != 6 or box.ndim not in (1, 2) or (box.ndim == 2 and box.shape != (3, 2)):
+                raise FrameError(f"{src}: box has shape {box.shape}, expected (3, 2) "
+                                 "(lower and upper bound per axis)")
+            self.box = box.reshape(3, 2)
+            if np.isnan(self.box).any():
+                raise FrameError(f"{src}: box has a NaN bound")
+            for a in range(3):
+                if self.periodic[a] and not np.isfinite(self.box[a]).all():
+                    raise FrameError(f"{src}: periodic axis {'xyz'[a]} has a non-finite box "
+                                     f"bound {self.box[a].tolist()}")
+        try:
+            t = float(self.time)
+        except (TypeError, ValueError):
+            raise FrameError(f"{src}: time must be a number, got {self.time!r}") from None
+        if not np.isfinite(t):
+            raise FrameError(f"{src}: time must be finite, got {t!r}")
+        self.time = t
+        try:
+            step = int(self.step)
+            ok = step == self.step
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+        if not ok:
+            raise FrameError(f"{src}: step must be an integer, got {self.step!r}")
+        self.step = step
         if self.lees_edwards is not None:
             self.lees_edwards = _lees_edwards(self.lees_edwards, self.box, self.periodic, src)
 

@@ -8,9 +8,16 @@ what is on disk at the end.  Time averaging is a streaming reduction of per-fram
 """
 from __future__ import annotations
 
+import contextlib
+import json
 import logging
 import os
+import re
+import shutil
+import threading
+import warnings
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
@@ -60,6 +67,17 @@ def list_spec_steps(spec: SeriesSpec):
     from . import io
 
     return io.yade.list_steps(spec.particles) if spec.engine == "yade" else io.list_steps(spec.particles)
+
+
+def list_spec_step_files(spec: SeriesSpec):
+    """``[(step, path, line), ...]`` of every particle frame in file order (``line`` None for
+    YADE archives, one frame each)."""
+    from . import io
+
+    if spec.engine == "yade":
+        paths = io.liggghts.expand_paths(spec.particles, "YADE frame files")
+        return [(s, p, None) for s, p in zip(io.yade.list_steps(paths), paths)]
+    return io.liggghts.list_step_files(spec.particles)
 
 
 def kernel_from_dict(d):
@@ -142,25 +160,77 @@ class Mean:
                     for k in self.sum}
 
 
-def make_client(workers: int = 0, scheduler: Optional[str] = None, dashboard: bool = False):
-    """A Dask client: an existing scheduler, or a loopback LocalCluster of ``workers`` processes."""
+@contextlib.contextmanager
+def _quiet_dask(quiet: bool):
+    """With ``quiet``: Dask's loggers at CRITICAL (a task's error comes back to the caller
+    anyway) and its warnings off, here and (through the
+    environment the worker processes start with) in the workers; restored on exit."""
+    if not quiet:
+        yield
+        return
+    env = {"DASK_LOGGING__DISTRIBUTED": "critical", "PYTHONWARNINGS": "ignore"}
+    old_env = {k: os.environ.get(k) for k in env}
+    loggers = [logging.getLogger(n) for n in ("distributed", "bokeh", "tornado")]
+    old_levels = [lg.level for lg in loggers]
+    os.environ.update(env)
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        for k, v in old_env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        for lg, lv in zip(loggers, old_levels):
+            lg.setLevel(lv)
+
+
+def make_client(workers: int = 0, scheduler: Optional[str] = None, dashboard: bool = False,
+                quiet: bool = False):
+    """A Dask client: an existing scheduler, or a loopback LocalCluster of ``workers`` processes.
+
+    The worker processes start with SIGINT ignored (Ctrl-C in a terminal reaches the whole
+    process group; this process alone stops the run and closes them).  ``quiet`` silences
+    the cluster's logs (see :func:`_quiet_dask`; use it around the whole run)."""
+    import signal
+
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler), None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address="127.0.0.1:0" if dashboard else None)
+        try:
+            return Client(scheduler), None
+        except (OSError, TimeoutError) as e:
+            raise ConnectionError(f"cannot connect to a Dask scheduler at {scheduler} ({e})") from None
+    main_thread = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+    try:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0" if dashboard else None,
+                               silence_logs=logging.CRITICAL if quiet else logging.WARN)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, old)
     return Client(cluster), cluster
 
 
 def run_series(spec: SeriesSpec, steps, workers: int = 1, scheduler: Optional[str] = None,
                resume: bool = False, average: bool = False, progress: bool = True,
-               dashboard: bool = False):
+               dashboard: bool = False, quiet: bool = False):
     """Coarse-grain ``steps`` (frame index = position in ``steps``) into ``spec.out``.
 
-    ``workers`` > 1 or ``scheduler`` runs the frames on Dask.  Returns a dict with the
-    frames written and skipped, the .pvd path and, with ``average``, the mean fields
-    (also written as ``{basename}_mean.vti/.npz``)."""
+    ``workers`` > 1 or ``scheduler`` runs the frames on Dask (``quiet``: without its logs).
+    Returns a dict with the frames written and skipped, the .pvd path and, with ``average``,
+    the mean fields (also written as ``{basename}_mean.vti/.npz``)."""
+    with _quiet_dask(quiet and bool(workers > 1 or scheduler)):
+        return _run_series(spec, steps, workers, scheduler, resume, average, progress, dashboard,
+                           quiet)
+
+
+def _run_series(spec, steps, workers, scheduler, resume, average, progress, dashboard, quiet):
     from tqdm import tqdm
 
     from .grid import Grid
@@ -183,7 +253,7 @@ def run_series(spec: SeriesSpec, steps, workers: int = 1, scheduler: Optional[st
     if todo and (workers > 1 or scheduler):
         from dask.distributed import as_completed
 
-        client, cluster = make_client(workers, scheduler, dashboard)
+        client, cluster = make_client(workers, scheduler, dashboard, quiet=quiet)
         nw = len(client.scheduler_info()["workers"]) or 1
         spec_d = SeriesSpec(**{**asdict(spec), "threads": spec.threads or max(1, (os.cpu_count() or 1) // nw)})
         log.info("dask: %d workers at %s", nw, client.scheduler.address)
@@ -219,3 +289,274 @@ def run_series(spec: SeriesSpec, steps, workers: int = 1, scheduler: Optional[st
         write_npz(os.path.join(spec.out, f"{spec.basename}_mean.npz"), grid, res, meta)
         out["mean"] = res
     return out
+
+
+# ----------------------------------------------------------------------------------------
+# a series folder that never looks complete unless it is
+# ----------------------------------------------------------------------------------------
+
+class SeriesFolderError(ValueError):
+    """The output folder cannot take this series as asked (another series there, parameters
+    that differ from its run.json, ...).  The message starts with the option or folder."""
+
+
+#: run.json entries that decide what a frame holds (besides its step)
+PARAM_KEYS = ("engine", "files", "dt", "pair_keywords", "wall_keywords", "reference_step",
+              "kernel", "width", "cutoff", "grid", "fields", "basename")
+#: the same read from each frame's own metadata
+FRAME_KEYS = ("kernel", "width", "cutoff", "grid", "fields", "reference_step")
+RUN_JSON = "run.json"
+
+
+def _plain(v):
+    return json.loads(json.dumps(v))
+
+
+def param_diffs(old: dict, new: dict) -> list:
+    """``['width 0.0525 in run.json, 0.04 now', ...]`` for the entries of ``PARAM_KEYS``
+    recorded in both (a run.json of an older version lacks some; the raw file patterns are
+    compared where it has no absolute ones)."""
+    keys = list(PARAM_KEYS)
+    if "files" not in old or "files" not in new:
+        keys = [k for k in keys if k != "files"] + ["particles", "contacts", "walls", "wall_log"]
+    out = []
+    for k in keys:
+        if k in old and k in new and _plain(old[k]) != _plain(new[k]):
+            a, b = (json.dumps(_plain(v), separators=(",", ":")) for v in (old[k], new[k]))
+            if len(a) > 90 or len(b) > 90:
+                a, b = a[:87] + "...", b[:87] + "..."
+            out.append(f"{k} {a} in run.json, {b} now")
+    return out
+
+
+def _steps_text(steps):
+    if not steps:
+        return "no frames"
+    ends = f"TIMESTEP {steps[0]}" + (f" to {steps[-1]}" if len(steps) > 1 else "")
+    return f"{len(steps)} frame{'s' if len(steps) != 1 else ''} ({ends})"
+
+
+def check_output_path(out):
+    """SeriesFolderError unless ``out`` is a writable folder or can be created."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SeriesFolderError(f"-o {out}: is a file, not a folder")
+    if out.is_dir():
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise SeriesFolderError(f"-o {out}: the folder is not writable")
+        return
+    up = out.absolute().parent
+    while not up.exists():
+        up = up.parent
+    if not up.is_dir():
+        raise SeriesFolderError(f"-o {out}: {up} is a file, not a folder")
+    if not os.access(up, os.W_OK | os.X_OK):
+        raise SeriesFolderError(f"-o {out}: cannot create it, {up} is not writable")
+
+
+class SeriesOutput:
+    """Writes a CLI series so that a run that fails or is interrupted leaves the folder as it
+    was, and a finished one never lists stale frames.
+
+    The frames are written into the hidden folder ``OUT/.{basename}.partial`` (next to the
+    final files, so that moving them is a rename) and moved into ``OUT`` at the end by
+    :meth:`commit`: ``run.json`` and ``basename.pvd`` are removed first, the frames renamed
+    in, frames of an older, longer series removed, then the ``.pvd`` and, last and atomically,
+    ``run.json`` written.  A folder without ``run.json`` is therefore never a finished series.
+
+    ``check()`` (no writes) refuses a folder that holds another series unless ``overwrite``:
+    other parameters (:data:`PARAM_KEYS`), steps that do not extend the old ones, another
+    basename, or frames without a ``run.json``.  With ``resume`` the parameters must match
+    and every frame already written (in ``OUT`` or left in the partial folder by an
+    interrupted run) is read back in full and its metadata checked; frames that fail are
+    redone.
+    """
+
+    def __init__(self, out, basename, params: dict, steps, formats=("vti", "npz"),
+                 resume=False, overwrite=False):
+        self.out = Path(out)
+        self.basename = basename
+        self.params = _plain(params)
+        self.steps = [int(s) for s in steps]
+        self.formats = tuple(formats)
+        self.resume, self.overwrite = bool(resume), bool(overwrite)
+        self.stage = self.out / f".{basename}.partial"
+        self.old = None                 # the old run.json
+        self.out_frames_ok = False      # frames in OUT may be reused (after checks)
+        self.stage_ok = False           # the partial folder holds frames of these parameters
+        self.reused, self.redone = 0, []
+
+    # -- files --------------------------------------------------------------------------
+    def _series_files(self, folder, basename=None):
+        b = re.escape(basename or self.basename)
+        pat = re.compile(rf"^{b}(_(\d{{5,}}|mean)\.(vti|npz)|\.pvd|\.series\.json)$")
+        try:
+            return sorted(e.name for e in os.scandir(folder) if pat.match(e.name) and e.is_file())
+        except FileNotFoundError:
+            return []
+
+    def frame_names(self, k):
+        return [f"{self.basename}_{int(k):05d}.{f}" for f in self.formats]
+
+    # -- checks -------------------------------------------------------------------------
+    def check(self):
+        out = self.out
+        if self.resume and self.overwrite:
+            raise SeriesFolderError("--resume, --overwrite: give one of them (--resume keeps "
+                                    "the frames written, --overwrite replaces them)")
+        check_output_path(out)
+        if not out.exists():
+            return
+        self.stage_ok = self.resume and self._stage_params_ok()
+        rj = out / RUN_JSON
+        files = self._series_files(out)
+        if rj.exists():
+            try:
+                self.old = json.loads(rj.read_text())
+                if not isinstance(self.old, dict):
+                    raise ValueError("not a JSON object")
+            except (OSError, ValueError) as e:
+                if self.overwrite:
+                    return
+                raise SeriesFolderError(f"-o {out}: its {RUN_JSON} cannot be read ({e}); use "
+                                        "--overwrite to replace the series there, or another -o") from None
+        if self.overwrite:
+            return
+        if self.old is None:
+            if not files:
+                return
+            if self.stage_ok:            # a commit that was interrupted: frames checked one by one
+                self.out_frames_ok = True
+                return
+            what = f"{len(files)} files of a series '{self.basename}' ({files[0]}, ...)"
+            if self.resume:
+                raise SeriesFolderError(f"--resume: {out} holds {what} but no {RUN_JSON}, so "
+                                        "their parameters cannot be checked; use --overwrite "
+                                        "to replace them, or another -o")
+            raise SeriesFolderError(f"-o {out}: holds {what} but no {RUN_JSON} (not a series "
+                                    "cg fields finished); use --overwrite to replace them, or "
+                                    "another -o")
+        old_base = self.old.get("basename")       # None: a run.json of an older version
+        if old_base is not None and old_base != self.basename:
+            raise SeriesFolderError(f"-o {out}: holds the series '{old_base}' ({RUN_JSON}); a "
+                                    f"series '{self.basename}' there would replace its "
+                                    f"{RUN_JSON}: use --overwrite, or another -o")
+        diffs = param_diffs(self.old, self.params)
+        old_steps = self.old.get("steps")
+        if isinstance(old_steps, list) and self.steps[:len(old_steps)] != old_steps:
+            diffs.append(f"steps: {_steps_text(old_steps)} in {RUN_JSON}, "
+                         f"{_steps_text(self.steps)} now")
+        if diffs:
+            if self.resume:
+                raise SeriesFolderError(f"--resume: the parameters differ from {rj}: "
+                                        f"{'; '.join(diffs)}. Use the same options to resume, "
+                                        "--overwrite to replace the series, or another -o")
+            raise SeriesFolderError(f"-o {out}: holds a different series ({'; '.join(diffs)}); "
+                                    "use --overwrite to replace it, or another -o")
+        self.out_frames_ok = self.resume
+
+    def _stage_params_ok(self):
+        try:
+            rec = json.loads((self.stage / "params.json").read_text())
+            return _plain(rec["params"]) == self.params
+        except (OSError, ValueError, KeyError, TypeError):
+            return False
+
+    def frame_ok(self, folder, k, step) -> bool:
+        """Every file of frame ``k`` in ``folder`` reads back in full, holds ``step`` and
+        was computed with these parameters."""
+        from .vtk import check_npz, check_vti
+
+        want = {key: self.params.get(key) for key in FRAME_KEYS}
+        for name in self.frame_names(k):
+            p = Path(folder) / name
+            if not p.is_file():
+                return False
+            try:
+                meta = (check_vti if name.endswith(".vti") else check_npz)(p)
+            except (OSError, ValueError) as e:
+                log.info("resume: redoing frame %d: %s", k, e)
+                self.redone.append(str(p))
+                return False
+            got = {key: meta.get(key) for key in FRAME_KEYS}
+            if meta.get("step") != step or _plain(got) != _plain(want):
+                log.info("resume: redoing frame %d: %s holds other parameters or step", k, p)
+                self.redone.append(str(p))
+                return False
+        return True
+
+    # -- writing ------------------------------------------------------------------------
+    def prepare(self) -> str:
+        """Create the folders and, with ``resume``, gather the frames already written (checked)
+        into the partial folder.  Returns the folder to write the frames into."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        if self.stage.exists() and not self.stage_ok:
+            shutil.rmtree(self.stage)
+        self.stage.mkdir(exist_ok=True)
+        from .vtk import _write_text_atomic
+
+        _write_text_atomic(self.stage / "params.json",
+                           json.dumps({"params": self.params, "steps": self.steps}, indent=1))
+        keep = {"params.json", f"{self.basename}.series.json"}
+        if self.resume:
+            for k, s in enumerate(self.steps):
+                names = self.frame_names(k)
+                if self.stage_ok and self.frame_ok(self.stage, k, s):
+                    keep.update(names)
+                    self.reused += 1
+                    continue
+                for n in names:
+                    with contextlib.suppress(FileNotFoundError):
+                        (self.stage / n).unlink()
+                if self.out_frames_ok and self.frame_ok(self.out, k, s):
+                    for n in names:
+                        _link(self.out / n, self.stage / n)
+                    keep.update(names)
+                    self.reused += 1
+        for e in list(os.scandir(self.stage)):
+            if e.name not in keep:
+                if e.is_dir(follow_symlinks=False):
+                    shutil.rmtree(e.path)
+                else:
+                    os.unlink(e.path)
+        return str(self.stage)
+
+    def commit(self, record: dict) -> Path:
+        """Move the finished series from the partial folder into ``OUT``; ``run.json``
+        (``record``) is written last.  Returns the ``.pvd`` path."""
+        from .vtk import _write_text_atomic
+
+        out, stage, b = self.out, self.stage, self.basename
+        with contextlib.suppress(FileNotFoundError):
+            (out / RUN_JSON).unlink()
+        with contextlib.suppress(FileNotFoundError):
+            (out / f"{b}.pvd").unlink()
+        new = [n for n in self._series_files(stage) if n != f"{b}.pvd"]
+        for n in new:
+            src, dst = stage / n, out / n
+            if dst.exists() and os.path.samefile(src, dst):
+                src.unlink()
+            else:
+                os.replace(src, dst)
+        stale = [n for n in self._series_files(out) if n not in new and n != f"{b}.pvd"]
+        old_base = self.old.get("basename") if isinstance(self.old, dict) else None
+        if old_base and old_base != b:
+            stale += self._series_files(out, old_base)
+        for n in stale:
+            with contextlib.suppress(FileNotFoundError):
+                (out / n).unlink()
+        if (stage / f"{b}.pvd").exists():
+            os.replace(stage / f"{b}.pvd", out / f"{b}.pvd")
+        _write_text_atomic(out / RUN_JSON, json.dumps(record, indent=2))
+        shutil.rmtree(stage, ignore_errors=True)
+        return out / f"{b}.pvd"
+
+
+def _link(src, dst):
+    """``dst`` as a hard link of ``src`` (a copy where the file system has no hard links)."""
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(dst)
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)

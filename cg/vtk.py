@@ -46,7 +46,9 @@ __all__ = [
     "atomic_path",
     "write_vti",
     "read_vti",
+    "check_vti",
     "write_npz",
+    "check_npz",
     "read_npz",
     "write_pvd",
     "read_pvd",
@@ -91,9 +93,11 @@ def atomic_path(path, fsync=True):
             finally:
                 os.close(fd)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(OSError):
             tmp.unlink()
+        if isinstance(e, OSError) and e.filename is not None and os.fspath(e.filename) == str(tmp):
+            e.filename = str(path)      # name the file being written, not its temporary name
         raise
 
 
@@ -270,7 +274,7 @@ def write_vti(path, grid: Grid, fields: dict, meta: dict | None = None, compress
         else:
             w.SetCompressorTypeToNone()
         if w.Write() != 1:
-            raise OSError(f"VTK could not write {path}")
+            raise OSError(f"{path}: VTK could not write the file (disk full or not writable?)")
     return path
 
 
@@ -303,6 +307,50 @@ def read_vti(path):
     return grid, fields, meta
 
 
+def check_vti(path) -> dict:
+    """Read a ``.vti`` written by :func:`write_vti` back in full with VTK's reader (its
+    messages silenced) and return its metadata; ValueError saying what is wrong when the
+    file is cut short, damaged or lacks a field its metadata lists."""
+    from vtkmodules.vtkCommonCore import vtkLogger, vtkObject
+    from vtkmodules.vtkIOXML import vtkXMLImageDataReader
+
+    path = os.fspath(path)
+    with open(path, "rb") as fh:
+        fh.seek(0, os.SEEK_END)
+        fh.seek(max(0, fh.tell() - 64))
+        if not fh.read().rstrip().endswith(b"</VTKFile>"):
+            raise ValueError(f"{path}: cut short (no closing </VTKFile>)")
+    shown = vtkObject.GetGlobalWarningDisplay()
+    cutoff = vtkLogger.GetCurrentVerbosityCutoff()
+    vtkObject.GlobalWarningDisplayOff()
+    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
+    try:
+        r = vtkXMLImageDataReader()
+        r.SetFileName(path)
+        r.Update()
+        err = r.GetErrorCode()
+        img = r.GetOutput()
+    finally:
+        vtkObject.SetGlobalWarningDisplay(shown)
+        vtkLogger.SetStderrVerbosity(cutoff)
+    if err:
+        raise ValueError(f"{path}: VTK cannot read it (error code {err})")
+    fd = img.GetFieldData().GetAbstractArray(META_KEY)
+    if fd is None or fd.GetNumberOfValues() < 1:
+        raise ValueError(f"{path}: no {META_KEY} metadata")
+    meta = json.loads(str(fd.GetValue(0)))
+    shape = tuple(int(v) for v in (meta.get("grid") or {}).get("shape", ()))
+    n = int(np.prod(shape)) if shape else -1
+    if img.GetNumberOfPoints() != n:
+        raise ValueError(f"{path}: {img.GetNumberOfPoints()} points, its grid {shape} has {n}")
+    pd = img.GetPointData()
+    for name in meta.get("fields") or ():
+        arr = pd.GetArray(name)
+        if arr is None or arr.GetNumberOfTuples() != n:
+            raise ValueError(f"{path}: field {name!r} missing or short")
+    return meta
+
+
 # ----------------------------------------------------------------------------
 # .npz
 # ----------------------------------------------------------------------------
@@ -332,6 +380,29 @@ def read_npz(path):
         meta = json.loads(str(z["meta_json"][()]))
         fields = {k: z[k] for k in z.files if k not in _NPZ_RESERVED}
     return grid, fields, meta
+
+
+def check_npz(path) -> dict:
+    """Read every array of an ``.npz`` written by :func:`write_npz` back (the zip CRCs are
+    checked) and return its metadata; ValueError saying what is wrong otherwise."""
+    import zipfile
+    import zlib
+
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta_json"][()]))
+            shape = tuple(int(v) for v in z["grid_shape"])
+            for k in z.files:
+                a = z[k]
+                if k not in _NPZ_RESERVED and tuple(a.shape[:3]) != shape:
+                    raise ValueError(f"field {k!r} has shape {a.shape}, the grid {shape}")
+            missing = [f for f in meta.get("fields") or () if f not in z.files]
+    except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile, zlib.error) as e:
+        raise ValueError(f"{path}: cannot read it back ({e})") from None
+    if missing:
+        raise ValueError(f"{path}: field {missing[0]!r} missing")
+    return meta
 
 
 def _read_npz_meta(path):

@@ -3,14 +3,14 @@ from .errors import DumpError
 from .liggghts import (
     KNOWN_PAIR_LAYOUTS, KNOWN_WALL_LAYOUTS, PAIR_KEYWORDS, WALL_KEYWORDS, Layout, Snapshot,
     WallLog, contact_layout, expand_paths, info, iter_dump, iter_dump_custom, iter_dump_local,
-    iter_frames, list_steps, read_dump, read_dump_custom, read_dump_local, read_frame,
+    iter_frames, list_step_files, list_steps, read_dump, read_dump_custom, read_dump_local, read_frame,
     read_wall_log,
 )
 
 __all__ = [
     "DumpError", "Layout", "Snapshot", "WallLog", "PAIR_KEYWORDS", "WALL_KEYWORDS",
     "KNOWN_PAIR_LAYOUTS", "KNOWN_WALL_LAYOUTS", "contact_layout", "expand_paths", "info",
-    "iter_dump", "iter_dump_custom", "iter_dump_local", "iter_frames", "list_steps",
+    "iter_dump", "iter_dump_custom", "iter_dump_local", "iter_frames", "list_step_files", "list_steps",
     "read_dump", "read_dump_custom", "read_dump_local", "read_frame", "read_wall_log",
 ]
 from . import yade

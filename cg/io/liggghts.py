@@ -687,6 +687,12 @@ def read_dump_local(files: Files) -> list:
 def list_steps(files: Files) -> list:
     """TIMESTEPs of all frames of dump files (glob, path or list) in file order; reads only
     the headers (data rows are skipped unparsed)."""
+    return [step for step, _, _ in list_step_files(files)]
+
+
+def list_step_files(files: Files) -> list:
+    """``[(step, path, line), ...]`` of every frame of dump files in file order (``line``: the
+    frame's first line), from the headers only, like :func:`list_steps`."""
     s = _Stream(expand_paths(files, "dump files"), None, "dump", check_order=False)
     out = []
     try:
@@ -694,7 +700,7 @@ def list_steps(files: Files) -> list:
             h = s.next_header()
             if h is None:
                 return out
-            out.append(h.step)
+            out.append((h.step, h.path, h.line))
             s.skip(h)
     finally:
         s.close()
