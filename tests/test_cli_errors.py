@@ -532,8 +532,10 @@ def test_ctrl_c_is_exit_130_and_one_line(tmp_path):
         (d / f"part.{12000 + k}.dump").write_text(text.replace("TIMESTEP\n12000\n",
                                                                 f"TIMESTEP\n{12000 + k}\n", 1))
     out = tmp_path / "o"
-    p = _cg("fields", "--particles", d / "part.*.dump", "--n", "8", "--fields", "density", "-q",
-            "-o", out)
+    # frames slow enough (a 40^3 box grid, ~0.1 s each) that the run is still going when the
+    # signal arrives: with tiny frames all 120 can finish first and the process exits 0
+    p = _cg("fields", "--particles", d / "part.*.dump", "--grid", "box", "--voxel", "0.005",
+            "--fields", "density", "-q", "-o", out)
     stage = out / ".cg.partial"
     t0 = time.monotonic()
     while not list(stage.glob("cg_*.npz")) and p.poll() is None and time.monotonic() - t0 < 60:
