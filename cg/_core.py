@@ -161,6 +161,105 @@ def _point_sums(pos, w, ngrad, origin, h, shape, code, R, c, norm, gscale, start
     return acc
 
 
+@njit(parallel=True, cache=True, fastmath=_FM)
+def _point_sums_ext(pos, w, ngrad, mom, sq, origin, h, shape, code, R, c, norm, gscale, starts, ends):
+    """:func:`_point_sums` plus, for the first weight w₀ (the mass), the channels of the
+    boundary corrections and standard errors, in the same pass over the particles:
+
+    * ``mom``: Σ w₀ φ d⊗d (6: xx yy zz xy xz yz), d = X − x (second moments of the kernel
+      weights, for the linear fit);
+    * ``sq``: Σ (w₀ φ)², Σ w₀² φ ∂φ (3) and Σ w₀² ∂φ⊗∂φ (6: xx yy zz xy xz yz), ∂φ the kernel
+      gradient used by the gradient fields (for N_eff and the gradient fields' variances).
+    """
+    nq = w.shape[1]
+    nb = nq + 3 * ngrad
+    nm = nb + 6 * mom
+    nch = nm + 10 * sq
+    nchunk = starts.shape[0]
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    acc = np.zeros((nchunk, nx, ny, nz, nch))
+    c2 = c * c
+    m = int(2.0 * c / min(h[0], min(h[1], h[2]))) + 3
+    for t in prange(nchunk):
+        a = acc[t]
+        dx = np.empty(m)
+        dy = np.empty(m)
+        dz = np.empty(m)
+        ex = np.empty(m)
+        ey = np.empty(m)
+        ez = np.empty(m)
+        for p in range(starts[t], ends[t]):
+            X0, X1, X2 = pos[p, 0], pos[p, 1], pos[p, 2]
+            i0, i1 = _index_range(X0 - c, X0 + c, origin[0], h[0], nx)
+            j0, j1 = _index_range(X1 - c, X1 + c, origin[1], h[1], ny)
+            k0, k1 = _index_range(X2 - c, X2 + c, origin[2], h[2], nz)
+            if i0 > i1 or j0 > j1 or k0 > k1:
+                continue
+            for i in range(i0, i1 + 1):
+                d = origin[0] + (i + 0.5) * h[0] - X0
+                dx[i - i0] = d
+                ex[i - i0] = math.exp(-0.5 * d * d / (R * R))
+            for j in range(j0, j1 + 1):
+                d = origin[1] + (j + 0.5) * h[1] - X1
+                dy[j - j0] = d
+                ey[j - j0] = math.exp(-0.5 * d * d / (R * R))
+            for k in range(k0, k1 + 1):
+                d = origin[2] + (k + 0.5) * h[2] - X2
+                dz[k - k0] = d
+                ez[k - k0] = math.exp(-0.5 * d * d / (R * R))
+            w0 = w[p, 0]
+            for i in range(i0, i1 + 1):
+                xi = dx[i - i0]
+                for j in range(j0, j1 + 1):
+                    yj = dy[j - j0]
+                    rxy = xi * xi + yj * yj
+                    if rxy >= c2:
+                        continue
+                    for k in range(k0, k1 + 1):
+                        zk = dz[k - k0]
+                        r2 = rxy + zk * zk
+                        if r2 >= c2:
+                            continue
+                        if code == GAUSSIAN:
+                            phi = norm * ex[i - i0] * ey[j - j0] * ez[k - k0]
+                            g = -phi / (R * R)
+                        else:
+                            phi, g = _phi_grad(code, r2, norm, R, c)
+                        v = a[i, j, k]
+                        for q in range(nq):
+                            v[q] += w[p, q] * phi
+                        g *= gscale
+                        gx, gy, gz = g * xi, g * yj, g * zk
+                        if ngrad > 0:
+                            for q in range(ngrad):
+                                wq = w[p, q]
+                                v[nq + 3 * q] += wq * gx
+                                v[nq + 3 * q + 1] += wq * gy
+                                v[nq + 3 * q + 2] += wq * gz
+                        if mom:
+                            wp = w0 * phi
+                            v[nb] += wp * xi * xi
+                            v[nb + 1] += wp * yj * yj
+                            v[nb + 2] += wp * zk * zk
+                            v[nb + 3] += wp * xi * yj
+                            v[nb + 4] += wp * xi * zk
+                            v[nb + 5] += wp * yj * zk
+                        if sq:
+                            w2 = w0 * w0
+                            wp = w2 * phi
+                            v[nm] += wp * phi
+                            v[nm + 1] += wp * gx
+                            v[nm + 2] += wp * gy
+                            v[nm + 3] += wp * gz
+                            v[nm + 4] += w2 * gx * gx
+                            v[nm + 5] += w2 * gy * gy
+                            v[nm + 6] += w2 * gz * gz
+                            v[nm + 7] += w2 * gx * gy
+                            v[nm + 8] += w2 * gx * gz
+                            v[nm + 9] += w2 * gy * gz
+    return acc
+
+
 @njit(cache=True, inline="always", fastmath=_FM)
 def _segment_weight(code, d0, d1, d2, l0, l1, l2, ll, ln, R, c, norm, glx, glw):
     """ψ = ∫₀¹ φ(d − s l) ds of the truncated kernel, exact for Gaussian and Heaviside."""
@@ -215,12 +314,13 @@ def _segment_weight(code, d0, d1, d2, l0, l1, l2, ll, ln, R, c, norm, glx, glw):
 
 
 @njit(parallel=True, cache=True, fastmath=_FM)
-def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, glx, glw):
-    """Σ_c wt_c ψ_c(x) for segments from p0 along l; wt (M, nq) (e.g. the 9 products −f⊗l)."""
+def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, glx, glw, sq):
+    """Σ_c wt_c ψ_c(x) for segments from p0 along l; wt (M, nq) (e.g. the 9 products −f⊗l).
+    With ``sq`` two more channels: Σ_c ψ_c and Σ_c ψ_c² (for standard errors)."""
     nq = wt.shape[1]
     nchunk = starts.shape[0]
     nx, ny, nz = shape[0], shape[1], shape[2]
-    acc = np.zeros((nchunk, nx, ny, nz, nq))
+    acc = np.zeros((nchunk, nx, ny, nz, nq + 2 * sq))
     for t in prange(nchunk):
         a = acc[t]
         for s in range(starts[t], ends[t]):
@@ -243,22 +343,26 @@ def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, g
                         v = a[i, j, k]
                         for q in range(nq):
                             v[q] += wt[s, q] * psi
+                        if sq:
+                            v[nq] += psi
+                            v[nq + 1] += psi * psi
     return acc
 
 
 @njit(parallel=True, cache=True, fastmath=_FM)
-def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, tab):
+def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, tab, sq):
     """Gaussian ψ in closed form without per-voxel erf.
 
     With a = (lo − s0)k, b = (hi − s0)k (k = |l|/√2R) and G_s = exp(−|x − p0 − s l|²/2R²),
     e^{−h²/2R²}[erf b − erf a] = G_lo erfcx(a) − G_hi erfcx(b) for 0 ≤ a, the mirror for b ≤ 0,
     and 2 e^{−h²/2R²} − G_hi erfcx(b) − G_lo erfcx(−a) otherwise.  G_0 and G_1 (the endpoints)
     are products of per-axis exponentials; a clipped end lies on the cutoff sphere, G = e^{−c²/2R²}.
+    With ``sq`` two more channels: Σ_c ψ_c and Σ_c ψ_c² (for standard errors).
     """
     nq = wt.shape[1]
     nchunk = starts.shape[0]
     nx, ny, nz = shape[0], shape[1], shape[2]
-    acc = np.zeros((nchunk, nx, ny, nz, nq))
+    acc = np.zeros((nchunk, nx, ny, nz, nq + 2 * sq))
     c2 = c * c
     i2R2 = 0.5 / (R * R)
     Gc = math.exp(-c2 * i2R2)
@@ -354,6 +458,9 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
                         v = v_[k]
                         for q in range(nq):
                             v[q] += wt[s, q] * psi
+                        if sq:
+                            v[nq] += psi
+                            v[nq + 1] += psi * psi
     return acc
 
 
@@ -401,14 +508,37 @@ def point_sums(pos, w, ngrad, grid, kernel):
     return acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]
 
 
-def segment_sums(p0, l, wt, grid, kernel):
-    """Σ_c wt_c ψ_c(x) with ψ_c the kernel integrated along the segment p0_c → p0_c + l_c."""
+def point_sums_ext(pos, w, ngrad, grid, kernel, mom=False, sq=False):
+    """:func:`point_sums` with the extra channels of :func:`_point_sums_ext` appended
+    (6 if ``mom``, then 10 if ``sq``; both refer to the first weight column)."""
+    origin = np.asarray(grid.origin, float)
+    h = np.asarray(grid.spacing, float)
+    shape = np.asarray(grid.shape, np.int64)
+    nq = w.shape[1]
+    nch = nq + 3 * ngrad + 6 * bool(mom) + 10 * bool(sq)
+    if pos.shape[0] == 0:
+        return np.zeros((*grid.shape, nch))
+    order = _order(pos, origin, h)
+    pos = np.ascontiguousarray(pos[order])
+    w = np.ascontiguousarray(w[order])
+    starts, ends = _chunks(pos.shape[0], _nchunk(pos.shape[0], 8 * grid.n_voxels * nch))
+    acc = _point_sums_ext(pos, w, int(ngrad), int(bool(mom)), int(bool(sq)), origin, h, shape,
+                          kernel.code, kernel.width, kernel.cutoff, kernel.norm,
+                          kernel.gradient_scale, starts, ends)
+    return acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]
+
+
+def segment_sums(p0, l, wt, grid, kernel, sq=False):
+    """Σ_c wt_c ψ_c(x) with ψ_c the kernel integrated along the segment p0_c → p0_c + l_c;
+    with ``sq`` two more channels, Σ_c ψ_c and Σ_c ψ_c²."""
     origin = np.asarray(grid.origin, float)
     h = np.asarray(grid.spacing, float)
     shape = np.asarray(grid.shape, np.int64)
     nq = wt.shape[1]
+    sq = int(bool(sq))
+    nch = nq + 2 * sq
     if p0.shape[0] == 0:
-        return np.zeros((*grid.shape, nq))
+        return np.zeros((*grid.shape, nch))
     order = _order(p0 + 0.5 * l, origin, h)
     p0 = np.ascontiguousarray(p0[order])
     l = np.ascontiguousarray(l[order])
@@ -416,20 +546,221 @@ def segment_sums(p0, l, wt, grid, kernel):
     if kernel.code == GAUSSIAN:
         short = np.einsum("ij,ij->i", l, l) <= (1e-12 * kernel.cutoff) ** 2
         if short.any():                  # zero-length branches act as points
-            out = point_sums(p0[short], wt[short], 0, grid, kernel)
+            if sq:
+                ws = np.concatenate([np.ones((int(short.sum()), 1)), wt[short]], axis=1)
+                e = point_sums_ext(p0[short], ws, 0, grid, kernel, sq=True)
+                out = np.concatenate([e[..., 1:nq + 1], e[..., :1], e[..., nq + 1:nq + 2]], axis=-1)
+            else:
+                out = point_sums(p0[short], wt[short], 0, grid, kernel)
             keep = ~short
             p0, l, wt = p0[keep], l[keep], wt[keep]
             if p0.shape[0] == 0:
                 return out
         else:
             out = None
-        starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0], 8 * grid.n_voxels * nq))
+        starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0], 8 * grid.n_voxels * nch))
         acc = _segment_sums_gauss(p0, l, wt, origin, h, shape, kernel.width, kernel.cutoff,
-                                  kernel.norm, starts, ends, _ERFCX)
+                                  kernel.norm, starts, ends, _ERFCX, sq)
     else:
         out = None
-        starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0], 8 * grid.n_voxels * nq))
+        starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0], 8 * grid.n_voxels * nch))
         acc = _segment_sums(p0, l, wt, origin, h, shape, kernel.code, kernel.width, kernel.cutoff,
-                            kernel.norm, starts, ends, _GL_X, _GL_W)
+                            kernel.norm, starts, ends, _GL_X, _GL_W, sq)
     res = acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]
     return res if out is None else res + out
+
+
+# ---- per-voxel algebra of the boundary corrections and standard errors ------------------------
+@njit(parallel=True, cache=True)
+def _voxel_fit(rho, empty, gm, q, gq, y2, y0, S2, Q, k2, det_floor, lin, se):
+    """The linear fit and the standard errors of one particle value Y (U or V), voxel by voxel
+    (formulas in cg.fields._boundary_corrections and _standard_errors).
+
+    rho (n,) = Σ m φ, gm (n, 3) = Σ m ∇φ, q (n, 3) = Σ m Y φ, gq (n, 3, 3) = Σ m Y_α ∂_β φ,
+    y2 (n, 3) = Σ m (Y − y0)² φ, S2 (n, 6) = Σ m φ d⊗d (lin), Q (n, 10) = Σ m²φ², Σ m²φ∇φ,
+    Σ m²∇φ⊗∇φ (se); k2 = R²/g_s.  Returns the field y (n, 3) and its gradient G (n, 3, 3)
+    (the fit if ``lin``, else ū and F₀), and with ``se`` their standard errors (n, 3) and that
+    of sym G (n, 3, 3).  NaN where empty, where det C ≤ det_floor (lin) or N_eff ≤ 1."""
+    n = rho.shape[0]
+    yo = np.full((n, 3), np.nan)
+    Go = np.full((n, 3, 3), np.nan)
+    yse = np.full((n, 3), np.nan)
+    gse = np.full((n, 3, 3), np.nan)
+    for v in prange(n):
+        if empty[v]:
+            continue
+        r = rho[v]
+        ybar = np.empty(3)
+        for a in range(3):
+            ybar[a] = q[v, a] / r
+        F0 = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                F0[a, b] = gq[v, a, b] / r - ybar[a] * gm[v, b] / r
+        dbar = np.zeros(3)
+        C = np.zeros((3, 3))
+        Ci = np.zeros((3, 3))
+        G = np.empty((3, 3))
+        y = np.empty(3)
+        if lin:
+            for a in range(3):
+                dbar[a] = k2 * gm[v, a] / r
+            s = S2[v]
+            C[0, 0] = s[0] / r - dbar[0] * dbar[0]
+            C[1, 1] = s[1] / r - dbar[1] * dbar[1]
+            C[2, 2] = s[2] / r - dbar[2] * dbar[2]
+            C[0, 1] = C[1, 0] = s[3] / r - dbar[0] * dbar[1]
+            C[0, 2] = C[2, 0] = s[4] / r - dbar[0] * dbar[2]
+            C[1, 2] = C[2, 1] = s[5] / r - dbar[1] * dbar[2]
+            A00 = C[1, 1] * C[2, 2] - C[1, 2] * C[1, 2]
+            A01 = C[0, 2] * C[1, 2] - C[0, 1] * C[2, 2]
+            A02 = C[0, 1] * C[1, 2] - C[0, 2] * C[1, 1]
+            A11 = C[0, 0] * C[2, 2] - C[0, 2] * C[0, 2]
+            A12 = C[0, 1] * C[0, 2] - C[0, 0] * C[1, 2]
+            A22 = C[0, 0] * C[1, 1] - C[0, 1] * C[0, 1]
+            det = C[0, 0] * A00 + C[0, 1] * A01 + C[0, 2] * A02
+            if not det > det_floor:
+                continue
+            Ci[0, 0] = A00 / det
+            Ci[1, 1] = A11 / det
+            Ci[2, 2] = A22 / det
+            Ci[0, 1] = Ci[1, 0] = A01 / det
+            Ci[0, 2] = Ci[2, 0] = A02 / det
+            Ci[1, 2] = Ci[2, 1] = A12 / det
+            for a in range(3):
+                for b in range(3):
+                    acc = 0.0
+                    for c in range(3):
+                        acc += F0[a, c] * Ci[c, b]
+                    G[a, b] = k2 * acc
+            for a in range(3):
+                y[a] = ybar[a] - (G[a, 0] * dbar[0] + G[a, 1] * dbar[1] + G[a, 2] * dbar[2])
+        else:
+            for a in range(3):
+                y[a] = ybar[a]
+                for b in range(3):
+                    G[a, b] = F0[a, b]
+        for a in range(3):
+            yo[v, a] = y[a]
+            for b in range(3):
+                Go[v, a, b] = G[a, b]
+        if not se:
+            continue
+        Q0 = Q[v, 0]
+        Q1 = Q[v, 1:4]
+        Q2 = np.empty((3, 3))
+        Q2[0, 0], Q2[1, 1], Q2[2, 2] = Q[v, 4], Q[v, 5], Q[v, 6]
+        Q2[0, 1] = Q2[1, 0] = Q[v, 7]
+        Q2[0, 2] = Q2[2, 0] = Q[v, 8]
+        Q2[1, 2] = Q2[2, 1] = Q[v, 9]
+        var0 = np.empty(3)
+        for a in range(3):
+            dv = ybar[a] - y0[a]
+            var0[a] = max(y2[v, a] / r - dv * dv, 0.0)
+        s2 = np.empty(3)
+        varG = np.empty((3, 3))
+        if lin:
+            T1 = np.empty(3)
+            for a in range(3):
+                T1[a] = k2 * Q1[a]
+            Tdd = np.empty((3, 3))
+            for a in range(3):
+                for b in range(3):
+                    Tdd[a, b] = (k2 * k2 * Q2[a, b] - T1[a] * dbar[b] - dbar[a] * T1[b]
+                                 + Q0 * dbar[a] * dbar[b])
+            tr = 0.0
+            for a in range(3):
+                for b in range(3):
+                    tr += Ci[a, b] * Tdd[b, a]
+            dof = r - Q0 / r - tr / r
+            if not dof > 0.0:
+                continue
+            CT = np.zeros((3, 3))
+            for a in range(3):
+                for b in range(3):
+                    acc = 0.0
+                    for c in range(3):
+                        for e in range(3):
+                            acc += Ci[a, c] * Tdd[c, e] * Ci[e, b]
+                    CT[a, b] = acc
+            fac = Q0
+            for a in range(3):
+                Cd = Ci[a, 0] * dbar[0] + Ci[a, 1] * dbar[1] + Ci[a, 2] * dbar[2]
+                fac -= 2.0 * (T1[a] - Q0 * dbar[a]) * Cd
+                for b in range(3):
+                    fac += dbar[a] * CT[a, b] * dbar[b]
+            fac /= r * r
+            for a in range(3):
+                gcg = 0.0
+                for b in range(3):
+                    for c in range(3):
+                        gcg += G[a, b] * C[b, c] * G[a, c]
+                s2[a] = max(r * (var0[a] - gcg), 0.0) / dof
+                yse[v, a] = math.sqrt(s2[a] * fac)
+                for b in range(3):
+                    varG[a, b] = s2[a] * CT[b, b] / (r * r)
+        else:
+            N = r * r / Q0
+            if not N > 1.0:
+                continue
+            for a in range(3):
+                s2[a] = var0[a] * N / (N - 1.0)
+                yse[v, a] = math.sqrt(s2[a] * Q0 / (r * r))
+            for b in range(3):
+                gb = gm[v, b] / r
+                c2 = max((Q2[b, b] - 2.0 * gb * Q1[b] + gb * gb * Q0) / (r * r), 0.0)
+                for a in range(3):
+                    varG[a, b] = s2[a] * c2
+        for a in range(3):
+            for b in range(3):
+                if a == b:
+                    gse[v, a, b] = math.sqrt(varG[a, a])
+                else:
+                    gse[v, a, b] = math.sqrt(0.25 * (varG[a, b] + varG[b, a]))
+    return yo, Go, yse, gse
+
+
+@njit(parallel=True, cache=True)
+def _contact_stderr(sig, sq, psi, psi2):
+    """Standard error of σ = Σ ψ s per component: Σψ² var_ψ(s) N/(N − 1), N = (Σψ)²/Σψ²
+    (0 without contacts, NaN where N ≤ 1).  sig, sq (n, 9) = Σ ψ s, Σ ψ s²; psi, psi2 (n,)."""
+    n = sig.shape[0]
+    out = np.zeros((n, 9))
+    for v in prange(n):
+        P = psi[v]
+        if P <= 0.0:
+            continue
+        N = P * P / psi2[v]
+        if not N > 1.0:
+            for c in range(9):
+                out[v, c] = np.nan
+            continue
+        for c in range(9):
+            mu = sig[v, c] / P
+            var = max(sq[v, c] / P - mu * mu, 0.0)
+            out[v, c] = math.sqrt(psi2[v] * var * N / (N - 1.0))
+    return out
+
+
+def voxel_fit(rho, empty, gm, q, gq, y2, y0, S2, Q, k2, det_floor, lin, se):
+    """:func:`_voxel_fit` on (*grid, ...) arrays; returns arrays of the grid's shape."""
+    shape = rho.shape
+    n = rho.size
+    f = lambda a, *tail: np.ascontiguousarray(np.asarray(a, float).reshape(n, *tail))
+    z = np.zeros((n, 6)) if S2 is None else f(S2, 6)
+    zq = np.zeros((n, 10)) if Q is None else f(Q, 10)
+    zy2 = np.zeros((n, 3)) if y2 is None else f(y2, 3)
+    y0 = np.zeros(3) if y0 is None else np.asarray(y0, float)
+    yo, Go, yse, gse = _voxel_fit(f(rho), np.ascontiguousarray(empty.reshape(n)), f(gm, 3), f(q, 3),
+                                  f(gq, 3, 3), zy2, y0, z, zq, float(k2), float(det_floor),
+                                  bool(lin), bool(se))
+    return (yo.reshape(*shape, 3), Go.reshape(*shape, 3, 3), yse.reshape(*shape, 3),
+            gse.reshape(*shape, 3, 3))
+
+
+def contact_stderr(sig, sq, psi, psi2):
+    shape = psi.shape
+    n = psi.size
+    out = _contact_stderr(np.ascontiguousarray(sig.reshape(n, 9)), np.ascontiguousarray(sq.reshape(n, 9)),
+                          np.ascontiguousarray(psi.reshape(n)), np.ascontiguousarray(psi2.reshape(n)))
+    return out.reshape(*shape, 3, 3)

@@ -4,6 +4,9 @@
 0.002, velocities N(0, 0.01), the 304 842 nearest-neighbour contacts with force
 magnitude U(0.5, 1.5) along the branch plus N(0, 0.1) noise; every field on a 50³
 grid spanning the lattice, R = 1.0, reference = the unjittered lattice.
+``--boundary renormalise|linear`` and ``--stderr`` time the near-wall corrections and the
+standard errors on the same case, the domain being the lattice's cells (lattice ± a/2), so
+that the grid's outer shell of voxels is within the cutoff of a face.
 """
 from __future__ import annotations
 
@@ -47,19 +50,24 @@ def lattice_frame(n=47, a=0.99, jitter=0.002, seed=1):
     return frame, ref
 
 
-def run(repeat=3, shape=50, width=1.0, n=47):
-    frame, ref = lattice_frame(n=n)
+def run(repeat=3, shape=50, width=1.0, n=47, boundary="none", stderr=False, a=0.99):
+    frame, ref = lattice_frame(n=n, a=a)
     lo, hi = frame.positions.min(axis=0), frame.positions.max(axis=0)
     grid = Grid(lo, (hi - lo) / shape, (shape,) * 3)
     kernel = Gaussian(width)
+    opts = {}
+    if boundary != "none" or stderr:
+        opts = dict(boundary=boundary, stderr=stderr)
+        if boundary != "none":
+            opts["domain"] = (-0.5 * a, (n - 0.5) * a) * 3
     t0 = time.perf_counter()
-    coarse_grain(frame, grid, kernel, reference=ref)        # JIT warm-up (or cache load)
+    coarse_grain(frame, grid, kernel, reference=ref, **opts)  # JIT warm-up (or cache load)
     warm = time.perf_counter() - t0
     best, best_tm = np.inf, None
     for _ in range(repeat):
         tm = {}
         t0 = time.perf_counter()
-        fields = coarse_grain(frame, grid, kernel, reference=ref, timings=tm)
+        fields = coarse_grain(frame, grid, kernel, reference=ref, timings=tm, **opts)
         dt = time.perf_counter() - t0
         if dt < best:
             best, best_tm = dt, tm
@@ -70,6 +78,7 @@ def run(repeat=3, shape=50, width=1.0, n=47):
         "threads": numba.get_num_threads(), "first_call_s": warm,
         "time_per_group_s": best_tm, "total_s": best,
         "items_per_s": n_items / best, "peak_rss_MB": peak, "fields": len(fields),
+        "boundary": boundary, "stderr": bool(stderr),
     }
     return res
 
@@ -79,10 +88,14 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", help="also write the figures to this JSON file")
     ap.add_argument("--no-scaling", action="store_true", help="skip the size-scaling table")
+    ap.add_argument("--boundary", default="none", choices=("none", "renormalise", "linear"),
+                    help="near-wall correction (domain: the lattice's cells)")
+    ap.add_argument("--stderr", action="store_true", help="also the <field>_stderr arrays")
     a = ap.parse_args(argv)
-    res = run(a.repeat)
+    res = run(a.repeat, boundary=a.boundary, stderr=a.stderr)
     print(f"synthetic lattice: {res['particles']} particles, {res['contacts']} contacts, "
-          f"grid {res['grid']}, {res['threads']} threads")
+          f"grid {res['grid']}, {res['threads']} threads, boundary {res['boundary']}, "
+          f"stderr {'on' if res['stderr'] else 'off'}, {res['fields']} arrays")
     print(f"first call (JIT compile or cache load): {res['first_call_s']:.2f} s")
     for k, v in res["time_per_group_s"].items():
         print(f"  {k:10s} {v:7.3f} s")
@@ -94,7 +107,7 @@ def main(argv=None):
         print("scaling (grid edge = 50 n / 47 voxels):")
         res["scaling"] = []
         for n in (24, 33, 41, 47):
-            r = run(2, shape=round(50 * n / 47), n=n)
+            r = run(2, shape=round(50 * n / 47), n=n, boundary=a.boundary, stderr=a.stderr)
             items = r["particles"] + r["contacts"]
             res["scaling"].append({"n": n, "items": items, "total_s": r["total_s"]})
             print(f"  n = {n:2d}: {items:7d} particles+contacts  {r['total_s']:6.3f} s  "

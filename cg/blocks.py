@@ -136,15 +136,20 @@ class _Bins:
         return tuple(out)
 
 
-def _block_task(sub, grid, kernel, reference, fields, rho_floor_mass):
+def _block_task(sub, grid, kernel, reference, fields, rho_floor_mass, options=None):
     return coarse_grain(sub, grid, kernel, reference=reference, fields=fields,
-                        _mass_max=rho_floor_mass)
+                        _mass_max=rho_floor_mass, **(options or {}))
 
 
 def coarse_grain_blocks(frame: Frame, grid: Grid, kernel, reference=None, fields=None,
-                        block=64, client=None) -> FieldSet:
+                        block=64, client=None, domain=None, boundary="none",
+                        stderr=False) -> FieldSet:
     """:func:`cg.fields.coarse_grain` computed block by block (memory bounded by the block),
-    or on a Dask ``client`` (each block's sub-frame travels to a worker)."""
+    or on a Dask ``client`` (each block's sub-frame travels to a worker).  ``domain``,
+    ``boundary`` and ``stderr`` as in coarse_grain (the domain is resolved on the whole frame,
+    so ``"walls"`` reads ``frame.walls`` once); every correction is pointwise in the block's
+    sums, so the stitched result equals the single-grid one to round-off."""
+    from .domain import Domain
     from .fields import default_kernel
     from .kernel import Kernel, Gaussian
 
@@ -153,6 +158,10 @@ def coarse_grain_blocks(frame: Frame, grid: Grid, kernel, reference=None, fields
     elif not isinstance(kernel, Kernel):
         kernel = Gaussian(float(kernel))
     mmax = float(frame.masses.max(initial=0.0))
+    dom = Domain.resolve(domain, frame)
+    options = {}
+    if dom is not None or boundary not in (None, "none") or stderr:
+        options = dict(domain=dom, boundary=boundary, stderr=stderr)
     whole, extra = frame, {}
     if any(frame.periodic):
         frame, reference = unfold(frame, grid.bounds, kernel.cutoff, reference)
@@ -173,7 +182,7 @@ def coarse_grain_blocks(frame: Frame, grid: Grid, kernel, reference=None, fields
                         time=reference.time, step=reference.step, source=reference.source)
         return sub, ref
 
-    out, meta = {}, None
+    out, meta, agg = {}, None, {}
 
     def stitch(sl, res):
         nonlocal meta
@@ -182,18 +191,28 @@ def coarse_grain_blocks(frame: Frame, grid: Grid, kernel, reference=None, fields
                 out[name] = np.empty(grid.shape + arr.shape[3:], arr.dtype)
             out[name][sl] = arr
         meta = res.meta
+        if meta.get("kernel_mass_min") is not None:
+            agg["kernel_mass_min"] = min(agg.get("kernel_mass_min", np.inf), meta["kernel_mass_min"])
+        if "linear_fit_refused_voxels" in meta:
+            agg["linear_fit_refused_voxels"] = (agg.get("linear_fit_refused_voxels", 0)
+                                                + meta["linear_fit_refused_voxels"])
 
     if client is None:
         for sl, g in blocks:          # one block in memory at a time
             sub, ref = piece(sl, g)
-            stitch(sl, _block_task(sub, g, kernel, ref, fields, mmax))
+            stitch(sl, _block_task(sub, g, kernel, ref, fields, mmax, options))
     else:
         futs = []
         for sl, g in blocks:
             sub, ref = piece(sl, g)
-            futs.append(client.submit(_block_task, sub, g, kernel, ref, fields, mmax, pure=False))
+            futs.append(client.submit(_block_task, sub, g, kernel, ref, fields, mmax, options,
+                                      pure=False))
         for (sl, _), res in zip(blocks, client.gather(futs)):
             stitch(sl, res)
+    if "domain_voxels_inside" in meta:
+        meta["domain_voxels_inside"] = int(out["mask"].sum())
+        meta["n_particles_outside_domain"] = int((~dom.contains(whole.positions)).sum())
+    meta = dict(meta, **agg)         # over all blocks, not the last one's
     meta = dict(meta, grid=grid.as_dict(), n_particles=whole.n_particles,
                 n_contacts=whole.n_contacts, n_wall_contacts=whole.n_wall_contacts,
                 blocks=len(blocks), block=list(bsize), **extra)

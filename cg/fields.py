@@ -32,6 +32,7 @@ import time as _time
 import numpy as np
 
 from . import _core, periodic
+from .domain import Domain
 from .frame import Frame
 from .grid import Grid
 from .kernel import Gaussian, Kernel
@@ -51,6 +52,15 @@ GROUPS = {
 _NEEDS_REFERENCE = {"displacement", "deformation_gradient", "strain"}
 _NEEDS_GRADIENT = {"deformation_gradient", "strain", "velocity_gradient", "strain_rate", "power_density"}
 RHO_FLOOR = 1e-12
+# fields that are kernel sums (0 outside the domain); the others are ratios (NaN outside)
+SUM_FIELDS = {"density", "momentum", "volume_fraction", "contact_stress", "kinetic_stress",
+              "stress", "pressure", "boundary_force"}
+BOUNDARY_MODES = ("none", "renormalise", "linear")
+STDERR_FIELDS = ("density", "velocity", "displacement", "contact_stress", "stress", "strain",
+                 "strain_rate")
+# the linear fit is refused (NaN) where det C < FIT_DET_FLOOR · R⁶ (C: the kernel-weighted
+# covariance of the particle offsets; a full kernel has det C = (R²/g_s)³ = 0.77 R⁶)
+FIT_DET_FLOOR = 1e-8
 
 
 class FieldSet(dict):
@@ -103,6 +113,7 @@ def _ratio_grad(grad_q, q, rho, grad_rho):
 
 def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
                  reference: Frame | None = None, fields=None, timings: dict | None = None,
+                 domain=None, boundary: str = "none", stderr: bool = False,
                  _mass_max: float | None = None) -> FieldSet:
     """Coarse-grained fields of ``frame`` at the voxel centres of ``grid``.
 
@@ -111,6 +122,17 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     from (needed for displacement and strain).  ``fields``: names or groups
     (``mass``, ``deformation``, ``stresses``, ``rates``); None means every field the
     inputs allow.  ``timings``, if a dict, receives wall seconds per loop.
+
+    ``domain``: the material domain (:class:`cg.domain.Domain`, a box
+    ``(xlo, xhi, ylo, yhi, zlo, zhi)``, ``"xlo,…,zhi"`` or ``"walls"`` for the planes of
+    ``frame.walls``).  Voxels outside it are 0 in the sum fields (density, momentum, volume
+    fraction, stresses, pressure, boundary force) and NaN in the ratio fields; the FieldSet
+    gains ``mask`` (uint8: 1 inside, 0 outside).  ``boundary``: ``"none"`` (default),
+    ``"renormalise"`` or ``"linear"`` (Gaussian kernel and a domain needed; see
+    :func:`_boundary_corrections`).  ``stderr``: also return ``<field>_stderr`` for density,
+    velocity, displacement, contact stress, stress, strain and strain rate (see
+    :func:`_fits_and_errors`); the fields themselves do not change.  With the defaults the
+    result is bit for bit that of a call without these arguments.
 
     Returns a :class:`FieldSet` (a dict of arrays; scalars (nx, ny, nz),
     vectors (..., 3), tensors (..., 3, 3) with [..., α, β]).
@@ -122,7 +144,19 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     want = resolve_fields(fields, reference is not None, kernel)
     want_set = set(want)
     tm = timings if timings is not None else {}
+    boundary = _check_boundary(boundary)
+    dom = Domain.resolve(domain, frame)
+    if boundary != "none":
+        if dom is None:
+            raise ValueError(f"boundary={boundary!r} needs a domain (domain=(xlo, xhi, ylo, yhi, "
+                             "zlo, zhi) or 'walls')")
+        if not isinstance(kernel, Gaussian):
+            raise ValueError(f"boundary={boundary!r} is implemented for the Gaussian kernel only, "
+                             f"not {kernel.name}")
+    stderr = bool(stderr)
     meta = _meta(frame, grid, kernel, reference, want)
+    if dom is not None or boundary != "none" or stderr:
+        meta.update(_option_meta(dom, boundary, stderr, frame))
     if any(frame.periodic):
         # the images within the cutoff of the grid, as a non-periodic frame; the density floor
         # stays the whole frame's
@@ -142,6 +176,26 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     need_vf = "volume_fraction" in want_set
     need_kin = bool(want_set & {"kinetic_stress", "stress", "pressure", "power_density"})
     need_contacts = bool(want_set & {"contact_stress", "stress", "pressure", "power_density"})
+    corr = boundary != "none"
+    lin = boundary == "linear"
+    se = _stderr_wanted(want_set) if stderr else set()
+    fit_v = lin and bool(want_set & {"velocity", "velocity_gradient", "strain_rate", "power_density"})
+    fit_u = lin and bool(want_set & {"displacement", "deformation_gradient", "strain"})
+    tb_corr = corr and "boundary_force" in want_set
+    if tb_corr:               # t̃_b needs σ̃ᶜ and Σ m V⊗V φ (see _boundary_corrections)
+        need_rho = need_p = True
+        need_contacts = True
+    se_v = bool(se & {"velocity_stderr", "strain_rate_stderr"})
+    se_u = bool(se & {"displacement_stderr", "strain_stderr"})
+    need_grad_loop = need_grad or fit_v or fit_u or bool(se & {"strain_stderr", "strain_rate_stderr"})
+    if se_v or se_u or "density_stderr" in se:
+        need_rho = True
+    need_vv = need_kin or tb_corr
+    need_mom = fit_v or fit_u
+    need_sq = bool(se - {"stress_stderr", "contact_stress_stderr"})
+    need_cse = bool(se & {"stress_stderr", "contact_stress_stderr"})
+    if need_cse:
+        need_contacts = True
 
     m = frame.masses
     V = frame.velocities
@@ -156,21 +210,34 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     if need_u:
         U = frame.displacements(reference)
         cols.append(m[:, None] * U); names.append("mU")
-    ngrad = sum(c.shape[1] for c in cols) if need_grad else 0
+    ngrad = sum(c.shape[1] for c in cols) if need_grad_loop else 0
     if need_vf:
         cols.append((4.0 / 3.0 * np.pi * frame.radii ** 3)[:, None]); names.append("vol")
-    if need_kin:
+    if need_vv:
         vv = np.einsum("ni,nj->nij", V, V)
         cols.append(m[:, None] * vv[:, [0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]); names.append("mVV")
+    shifts = {}
+    for flag, key, Y in ((se_v, "mV2", V), (se_u, "mU2", U if need_u else None)):
+        if flag:
+            # Σ m (Y − Y₀)² φ about the frame's mass-weighted mean Y₀ (no cancellation for a
+            # uniform motion); only the standard errors use these columns
+            y0 = (m @ Y) / max(m.sum(), 1e-300)
+            shifts[key] = y0
+            cols.append(m[:, None] * (Y - y0) ** 2); names.append(key)
     slots, k = {}, 0
     for name, c in zip(names, cols):
         slots[name] = slice(k, k + c.shape[1]); k += c.shape[1]
     nq = k
     t0 = _time.perf_counter()
+    A = None
     if cols:
         W = np.ascontiguousarray(np.concatenate(cols, axis=1))
-        A = _core.point_sums(frame.positions, W, ngrad, grid, kernel)
+        if need_mom or need_sq:
+            A = _core.point_sums_ext(frame.positions, W, ngrad, grid, kernel, mom=need_mom, sq=need_sq)
+        else:
+            A = _core.point_sums(frame.positions, W, ngrad, grid, kernel)
     tm["particles"] = _time.perf_counter() - t0
+    nb = nq + 3 * ngrad
 
     def val(name):
         return A[..., slots[name]]
@@ -240,7 +307,13 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
             fp = np.concatenate([fp, frame.wall_force])
         if need_contacts:
             wt = -np.einsum("ni,nj->nij", fp, lp).reshape(-1, 9)
-            sc = _core.segment_sums(p0, lp, wt, grid, kernel).reshape(*grid.shape, 3, 3)
+            if need_cse:
+                cs = _core.segment_sums(p0, lp, np.concatenate([wt, wt * wt], axis=1), grid, kernel,
+                                        sq=True)
+                sc = np.ascontiguousarray(cs[..., :9]).reshape(*grid.shape, 3, 3)
+                cse = (cs[..., 9:18], cs[..., 18], cs[..., 19])
+            else:
+                sc = _core.segment_sums(p0, lp, wt, grid, kernel).reshape(*grid.shape, 3, 3)
             if "contact_stress" in want_set:
                 out["contact_stress"] = sc
         tm["contacts"] = _time.perf_counter() - t0
@@ -261,7 +334,226 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
         if "power_density" in want_set:
             out["power_density"] = np.einsum("...ij,...ij->...", sigma, rate)
     tm["derived"] += _time.perf_counter() - t0
-    return FieldSet(grid, out.meta, {f: out[f] for f in want})
+    if dom is None and not corr and not se:
+        return FieldSet(grid, out.meta, {f: out[f] for f in want})
+
+    # ---- domain, boundary corrections, standard errors --------------------------------
+    t0 = _time.perf_counter()
+    inside = dom.grid_mask(grid) if dom is not None else None
+    sums = dict(A=A, slots=slots, nq=nq, nb=nb, ngrad=ngrad, mom=need_mom, sq=need_sq,
+                rho=rho if "m" in slots else None, empty=empty if "m" in slots else None,
+                sc=sc if need_contacts else None, kin=kin if need_kin else None,
+                tb=out.get("boundary_force"), cse=cse if need_cse else None, shifts=shifts)
+    grad_m = grad("m")[..., 0, :] if ngrad else None
+    extra = {}
+    if corr:
+        extra.update(_boundary_corrections(out, want_set, sums, val, grid, kernel, dom, meta))
+    extra.update(_fits_and_errors(out, want_set, se, sums, grad_m, grad, val, kernel, fit_u, fit_v,
+                                  extra.get("M"), inside, meta))
+    res = {f: out[f] for f in want}
+    res.update({k: extra[k] for k in sorted(extra) if k.endswith("_stderr")})
+    if inside is not None:
+        for name, arr in res.items():
+            base = name[:-len("_stderr")] if name.endswith("_stderr") else name
+            arr[~inside] = 0.0 if base in SUM_FIELDS else np.nan
+        res["mask"] = inside.astype(np.uint8)
+        meta["domain_voxels_inside"] = int(inside.sum())
+    tm["domain"] = _time.perf_counter() - t0
+    return FieldSet(grid, out.meta, res)
+
+
+def _check_boundary(boundary):
+    b = "none" if boundary is None else str(boundary).strip().lower()
+    b = {"renormalize": "renormalise"}.get(b, b)
+    if b not in BOUNDARY_MODES:
+        raise ValueError(f"boundary must be one of {', '.join(BOUNDARY_MODES)}, got {boundary!r}")
+    return b
+
+
+def _stderr_wanted(want_set):
+    return {f + "_stderr" for f in STDERR_FIELDS if f in want_set}
+
+
+def _sym6(a):
+    """(..., 6) xx yy zz xy xz yz → (..., 3, 3)."""
+    return a[..., [0, 3, 4, 3, 1, 5, 4, 5, 2]].reshape(*a.shape[:-1], 3, 3)
+
+
+def _boundary_corrections(out, want_set, sums, val, grid, kernel, dom, meta):
+    r"""Near-wall corrections of the sums, in place on ``out``; returns {"M": M} (1 outside the
+    domain).  The linear fit is done with the standard errors (:func:`_fits_and_errors`, compiled
+    in ``cg._core._voxel_fit``).
+
+    M(x) = ∫_D φ(x − y) dy is the kernel's mass inside the domain (:mod:`cg.domain`: exact for
+    the 3R-truncated Gaussian; 1 where the cutoff ball lies inside D).
+
+    ``renormalise``: every kernel sum is divided by M: ρ̃ = ρ/M, p̃ = p/M, the volume fraction,
+    σ̃ᶜ = σᶜ/M and σ̃ᵏ = σᵏ/M (so σ̃, P̃ and S̃ = σ̃ : ε̇ too).  A uniform density, momentum or
+    stress filling D is then uniform up to the walls; the ratio fields (v = p/ρ, u, F, ∇v) do
+    not change.  The boundary force density becomes
+
+        t̃_b = [t_b + (σ̃ᶜ − K̃) ∇M] / M,   K̃ = Σ m V⊗V φ / M = ρ̃ v⊗v − σ̃ᵏ,
+
+    which keeps the momentum balance of the corrected fields exact for a fixed domain:
+    dividing ∂_t p + ∇·K = ∇·σᶜ + t_b + ρg by M gives ∂_t p̃ + ∇·(ρ̃ v⊗v) = ∇·σ̃ + t̃_b + ρ̃g
+    (v = p/ρ).  For a packing uniformly stressed up to its walls t_b ≈ −σ₀∇M, so t̃_b ≈ 0:
+    the wall traction is no longer smeared over the kernel width.  Integrated, ∫ M σ̃ dV =
+    ∫ σ dV is still the Love–Weber sum.  ∂_t M (moving walls) is not included.
+
+    ``linear``: the sums as in ``renormalise``; u and v (and F, ε, ∇v, ε̇, S) from the
+    kernel-weighted least-squares fit of U_a ≈ u + G (X_a − x) with weights m_a φ_a about each
+    voxel (a first-order consistent estimate, exact for affine U).  With d_a = X_a − x,
+    S₀ = ρ, d̄ = Σ m φ d / ρ and the weighted covariance C = Σ m φ d⊗d / ρ − d̄⊗d̄, the fit is
+
+        G = cov(U, d) C⁻¹ = F₀ (R²/g_s) C⁻¹,   u = ū − G d̄,
+
+    where ū = Σ m U φ/ρ and F₀ = ∇(ρu)/ρ − ρu⊗∇ρ/ρ² are the plain fields (for the Gaussian
+    Σ w ∇φ = (g_s/R²) Σ w φ d, g_s the gradient scale of cg.kernel, so cov(U, d) = (R²/g_s) F₀).
+    In the bulk of a full kernel C = (R²/g_s) I and the fit is the plain field; near a wall C
+    and d̄ carry the cut.  Velocities likewise.  The particle loop adds only Σ m φ d⊗d (6
+    channels).  Where det C < 1e-8 R⁶ (too few particles to span 3-D) the fitted fields are NaN.
+    The momentum field stays p̃ = p/M and the kinetic stress the renormalised fluctuation about
+    v₀ = p/ρ, so the balance above holds unchanged with v₀; the fitted v differs from v₀ by
+    ∇v d̄ (d̄ ≈ 0 in the bulk).
+    """
+    need_dM = "boundary_force" in want_set
+    if need_dM:
+        M, dM = dom.grid_kernel_mass(grid, kernel, gradient=True)
+    else:
+        M, dM = dom.grid_kernel_mass(grid, kernel), None
+    inside = np.isfinite(M)
+    Ms = np.where(inside, M, 1.0)
+    meta["kernel_mass_min"] = float(M[inside].min()) if inside.any() else None
+    Mt = Ms[..., None, None]
+    for name in ("density", "volume_fraction", "pressure", "power_density"):
+        if name in out:
+            out[name] = out[name] / Ms
+    for name in ("contact_stress", "kinetic_stress", "stress"):
+        if name in out:
+            out[name] = out[name] / Mt
+    if "momentum" in out:
+        out["momentum"] = out["momentum"] / Ms[..., None]
+    if need_dM:
+        K = _sym6(val("mVV")) / Mt
+        sct = sums["sc"] / Mt
+        dMs = np.where(inside[..., None], dM, 0.0)
+        out["boundary_force"] = (sums["tb"] + np.einsum("...ab,...b->...a", sct - K, dMs)) / Ms[..., None]
+    return {"M": Ms}
+
+
+def _fits_and_errors(out, want_set, se, sums, grad_m, grad, val, kernel, fit_u, fit_v, M, inside,
+                     meta):
+    r"""The linear fit (see :func:`_boundary_corrections`) of U and V where ``fit_u``/``fit_v``,
+    in place on ``out``, and the ``<field>_stderr`` arrays: the standard deviation of each
+    field's sampling noise, returned as a dict.
+
+    What is assumed: about the field, the particle values (V_a, U_a per component) are
+    independent, with one variance s² per voxel and component, the components independent of
+    one another; the particle positions are fixed.  With weights w_a = m_a φ_a, S₀ = Σ w = ρ and
+    the effective count N_eff = (Σ w)² / Σ w²:
+
+    * velocity, displacement (``none``, ``renormalise``): the field is the weighted mean
+      ȳ = Σ w y / Σ w, so Var ȳ = s² Σ w² / (Σ w)² = s² / N_eff, with s² the kernel-weighted
+      variance of the particle values about the field, Σ w (y − ȳ)² / Σ w, times
+      N_eff / (N_eff − 1) (unbiased for independent values).  The variance about the field
+      includes the field's own variation across the kernel ((∇y R)² at most), so it errs high
+      where the gradient is strong.
+    * the gradients ∂_β y_α = Σ_a c_aβ y_aα with c_aβ = (m_a ∂_βφ_a − w_a ∂_βρ/ρ)/ρ:
+      Var = s_α² Σ_a c_aβ²; ε and ε̇ = sym: Var ε_αβ = (Var ∂_β y_α + Var ∂_α y_β)/4 off the
+      diagonal, Var ∂_α y_α on it.
+    * ``linear``: the field is the weighted least-squares fit (see _boundary_corrections); in
+      the centred basis (1, d − d̄) with A = diag(S₀, S₀C) and T = Σ w² (1, d − d̄)⊗(1, d − d̄),
+      the coefficients have covariance s² A⁻¹TA⁻¹ (the sandwich for weights that are not the
+      inverse variances), s² = Σ w r² / (S₀ − tr A⁻¹T) from the residuals r about the fitted
+      linear field (unbiased), and u = ū − G d̄ combines intercept and slope.
+    * density: the particle positions are taken as independent (Poisson) points, so
+      Var ρ = Σ m² φ² and the standard error is ρ / √N_eff.  A dense packing fluctuates far
+      less (a lattice not at all): for ρ this is an upper bound.
+    * contact stress (``stress_stderr``, ``contact_stress_stderr``): σ = Σ_c ψ_c s_c with the
+      contact values s_c = −f_c ⊗ l_c independent about their ψ-weighted mean, per component:
+      Var σ = Σ ψ² · var_ψ(s) · N_eff/(N_eff − 1), N_eff = (Σ ψ)²/Σ ψ².  The kinetic stress's
+      own scatter is not included.
+    In the corrected modes the sums' standard errors are divided by M like the sums.  Where
+    N_eff ≤ 1 (or the fit has no degrees of freedom left) the standard error is NaN; where a
+    sum has no contributor it is 0.
+    """
+    res = {}
+    A, nb = sums["A"], sums["nb"]
+    k2 = kernel.width ** 2 / kernel.gradient_scale
+    Q = None
+    if sums["sq"]:
+        q0 = nb + 6 * int(sums["mom"])
+        Q = A[..., q0:q0 + 10]
+    S2 = A[..., nb:nb + 6] if sums["mom"] else None
+    if "density_stderr" in se:
+        d = np.sqrt(Q[..., 0])
+        res["density_stderr"] = d if M is None else d / M
+    rate = None
+    for col, fit, field, gfield, sfield, efield in (
+            ("mU", fit_u, "displacement", "deformation_gradient", "strain", "strain"),
+            ("mV", fit_v, "velocity", "velocity_gradient", "strain_rate", "strain_rate")):
+        want_y, want_g = field + "_stderr" in se, efield + "_stderr" in se
+        if not (fit or want_y or want_g):
+            continue
+        if sums["ngrad"]:
+            gm, gq = grad_m, grad(col)
+        else:                  # no gradient sums (Heaviside): only ȳ and its standard error
+            gm, gq = np.zeros(sums["rho"].shape + (3,)), np.zeros(sums["rho"].shape + (3, 3))
+        y, G, yse, gse = _core.voxel_fit(
+            sums["rho"], sums["empty"], gm, val(col), gq,
+            val(col + "2") if (want_y or want_g) else None, sums["shifts"].get(col + "2"),
+            S2 if fit else None, Q if (want_y or want_g) else None, k2,
+            FIT_DET_FLOOR * kernel.width ** 6, fit, want_y or want_g)
+        if fit:
+            if field in out:
+                out[field] = y
+            if gfield in out:
+                out[gfield] = G
+            if sfield in out:
+                out[sfield] = _sym(G)
+            if col == "mV":
+                rate = _sym(G)
+            if "linear_fit_refused_voxels" not in meta:
+                refused = np.isnan(y[..., 0]) & ~sums["empty"]
+                meta["linear_fit_refused_voxels"] = int((refused if inside is None else refused & inside).sum())
+        if want_y:
+            res[field + "_stderr"] = yse
+        if want_g:
+            res[efield + "_stderr"] = gse
+    if rate is not None and "power_density" in out:
+        sigma = sums["sc"] + sums["kin"]
+        if M is not None:
+            sigma = sigma / M[..., None, None]
+        out["power_density"] = np.einsum("...ij,...ij->...", sigma, rate)
+    if sums["cse"] is not None and (se & {"stress_stderr", "contact_stress_stderr"}):
+        sq_s, Psi, Psi2 = sums["cse"]
+        sse = _core.contact_stderr(sums["sc"].reshape(*Psi.shape, 9), sq_s, Psi, Psi2)
+        if M is not None:
+            sse = sse / M[..., None, None]
+        for name in ("contact_stress_stderr", "stress_stderr"):
+            if name in se:
+                res[name] = sse.copy()
+    return res
+
+
+def _option_meta(dom, boundary, stderr, frame):
+    meta = {"domain": None if dom is None else dom.as_dict(), "boundary": boundary}
+    if dom is not None:
+        meta["outside_domain"] = ("0 in sums (density, momentum, volume_fraction, stresses, "
+                                  "pressure, boundary_force), NaN in ratio fields; mask = 1 inside, "
+                                  "0 outside")
+        meta["n_particles_outside_domain"] = int((~dom.contains(frame.positions)).sum())
+    if boundary == "renormalise":
+        meta["boundary_note"] = ("kernel sums divided by the kernel mass M inside the domain; "
+                                 "t_b -> [t_b + (sigma_c - K) grad M] / M")
+    elif boundary == "linear":
+        meta["boundary_note"] = ("sums divided by M (as renormalise); u, v and gradients from the "
+                                 "m phi weighted linear fit about each voxel")
+    if stderr:
+        meta["stderr"] = ("<field>_stderr: independent particle values about the field (var x "
+                          "N_eff/(N_eff-1), N_eff = (sum w)^2/sum w^2); density: Poisson "
+                          "positions; stress: contact values only")
+    return meta
 
 
 def _meta(frame, grid, kernel, reference, fields):
