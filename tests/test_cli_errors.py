@@ -534,8 +534,12 @@ def test_ctrl_c_is_exit_130_and_one_line(tmp_path):
     out = tmp_path / "o"
     # frames slow enough (a 40^3 box grid, ~0.1 s each) that the run is still going when the
     # signal arrives: with tiny frames all 120 can finish first and the process exits 0
+    # the child gets SIGINT's default disposition: a job started in the background by a
+    # non-interactive shell (as CI may be) inherits SIGINT ignored, and Python then never raises
+    # KeyboardInterrupt
     p = _cg("fields", "--particles", d / "part.*.dump", "--grid", "box", "--voxel", "0.005",
-            "--fields", "density", "-q", "-o", out)
+            "--fields", "density", "-q", "-o", out,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     stage = out / ".cg.partial"
     t0 = time.monotonic()
     while not list(stage.glob("cg_*.npz")) and p.poll() is None and time.monotonic() - t0 < 60:
