@@ -47,6 +47,29 @@ def test_halfspace_formula():
     assert halfspace_sigma_zz(z, p, A) == pytest.approx(-3 * p * A / (2 * np.pi * z**2), rel=2e-3)
 
 
+def test_halfspace_agreement_and_best_area_known_answers():
+    """The wheel's half-space comparison on a profile that is the half-space itself: zero
+    errors, a 5 % scaled profile gives 5 %, and the best-fitting area is the one used."""
+    from pipelines.wheel import _agreement, _best_area, _checks, halfspace_sigma_zz
+    Fz, A_true = 2000.0, 0.03
+    depth = np.linspace(0.0, 0.5, 41)
+    z = 0.3 - depth
+    m = (depth > 0.05) & (depth < 0.4)
+    prof = halfspace_sigma_zz(depth, Fz / A_true, A_true)
+    ag = _agreement(prof, prof, m, Fz / A_true, A_true, 1.0)
+    assert ag["mean_rel_error"] == 0 and ag["rms_error_over_p"] == 0
+    ag5 = _agreement(1.05 * prof, prof, m, Fz / A_true, A_true, 1.0)
+    assert ag5["mean_rel_error"] == pytest.approx(0.05) and ag5["max_rel_error"] == pytest.approx(0.05)
+    assert ag5["mean_bias_over_p"] < 0                      # more compressive than the model
+    # measured area 0.02: the fit finds the factor 1.5 (grid of factors 1.16 % apart)
+    best = _best_area(prof, depth, m, Fz, 0.02)
+    assert best["factor"] == pytest.approx(1.5, rel=0.006)
+    assert best["rms_error_over_p"] < 2e-3
+    ch = _checks(prof, z, m, depth)
+    assert ch["compressive"] and ch["decays"] and ch["spearman_depth_vs_magnitude"] == pytest.approx(-1.0)
+    assert not _checks(-prof, z, m, depth)["compressive"]
+
+
 def test_contact_patch_steiner():
     from pipelines.wheel import contact_patch
 
