@@ -11,7 +11,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-GAUSSIAN, LUCY, HEAVISIDE = 0, 1, 2
+GAUSSIAN, LUCY, HEAVISIDE, GAUSS_MARGINAL1, GAUSS_MARGINAL2 = 0, 1, 2, 3, 4
+# the squares of the two marginals (values only; cg.averaged's standard errors)
+GAUSS_MARGINAL1_SQ, GAUSS_MARGINAL2_SQ = 5, 6
 
 # Only fused multiply-add contraction of the fast-math flags: ~12 % faster contact loop, results
 # change at the 1e-14 level, and NaN/inf semantics and the order of sums stay as written.
@@ -84,6 +86,26 @@ def _phi_grad(code, r2, norm, R, c):
         q = math.sqrt(r2) / c
         om = 1.0 - q
         return norm * (1.0 + 3.0 * q) * om * om * om, -12.0 * norm * om * om / (c * c)
+    elif code == GAUSS_MARGINAL1:
+        # the 3-D truncated Gaussian integrated over two axes (cg.kernel.AveragedGaussian)
+        e = math.exp(-0.5 * r2 / (R * R))
+        return norm * (e - math.exp(-0.5 * c * c / (R * R))), -norm * e / (R * R)
+    elif code == GAUSS_MARGINAL2:
+        # ... over one axis: φ = A e^{-r²/2R²} erf(s/√2R), s = √(c² − r²)
+        e = math.exp(-0.5 * r2 / (R * R))
+        s = math.sqrt(max(c * c - r2, 0.0))
+        er = math.erf(s / (math.sqrt(2.0) * R))
+        g = -norm * e * er / (R * R)
+        if s > 0.0:
+            g -= norm * math.sqrt(2.0 / math.pi) * math.exp(-0.5 * c * c / (R * R)) / (R * s)
+        return norm * e * er, g
+    elif code == GAUSS_MARGINAL1_SQ:
+        v = math.exp(-0.5 * r2 / (R * R)) - math.exp(-0.5 * c * c / (R * R))
+        return norm * v * v, 0.0
+    elif code == GAUSS_MARGINAL2_SQ:
+        s = math.sqrt(max(c * c - r2, 0.0))
+        v = math.exp(-0.5 * r2 / (R * R)) * math.erf(s / (math.sqrt(2.0) * R))
+        return norm * v * v, 0.0
     else:
         return norm, 0.0
 

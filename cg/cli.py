@@ -192,6 +192,13 @@ def _length_type(unit, allow_zero=False):
     return length
 
 
+def _coordinates(text):
+    from .fields import parse_coordinates
+
+    kept = parse_coordinates(text)[0]
+    return "".join("xyz"[ax] for ax in kept)
+
+
 def _basename(text):
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", text or ""):
         raise ValueError(f"must be a plain file name (letters, digits, _ . -), got {text!r}")
@@ -414,6 +421,73 @@ def _warn_outside(first, grid, kind, plane, cutoff):
                     " (in its plane)" if kind == "slab" else "")
 
 
+def parse_domain(text):
+    """``walls`` or ``xlo,xhi,ylo,yhi,zlo,zhi`` in metres (``-inf``/``inf`` for an open side)."""
+    t = text.strip().lower()
+    if t == "walls":
+        return "walls"
+    try:
+        vals = [float(v) for v in t.split(",")]
+    except ValueError:
+        raise ValueError(f"expected 'walls' or xlo,xhi,ylo,yhi,zlo,zhi in metres, got {text!r}") from None
+    if len(vals) != 6 or any(math.isnan(v) for v in vals):
+        raise ValueError(f"expected 6 numbers xlo,xhi,ylo,yhi,zlo,zhi, got {text!r}")
+    if not all(vals[2 * i] < vals[2 * i + 1] for i in range(3)):
+        raise ValueError(f"each lower bound must be below its upper bound, got {text!r}")
+    return vals
+
+
+def field_options(a, first, kernel, fields, have_reference):
+    """The coarse_grain options of ``cg fields`` (None when every one is its default), checked
+    here with their option names."""
+    from .domain import Domain
+    from .fields import EULERIAN_ONLY, parse_coordinates
+
+    boundary = a.boundary or ("linear" if a.domain is not None else "none")
+    coords = "".join("xyz"[ax] for ax in parse_coordinates(a.coordinates)[0])
+    if boundary != "none" and a.domain is None:
+        raise CLIError(f"--boundary {boundary}: needs --domain (walls or xlo,xhi,ylo,yhi,zlo,zhi)")
+    if boundary != "none" and kernel.name != "gaussian":
+        raise CLIError(f"--boundary {boundary}: implemented for --kernel gaussian only")
+    if coords != "xyz":
+        if kernel.name != "gaussian":
+            raise CLIError(f"--coordinates {coords}: averaged coordinates need --kernel gaussian")
+        if a.grid is not None:
+            raise CLIError(f"--coordinates {coords}: the grid spans the sample along the averaged "
+                           "axes and follows --voxel and --pad along the others; drop --grid")
+        if a.block:
+            raise CLIError(f"--coordinates {coords}: not with --block (the grid is small)")
+    if a.description == "lagrangian":
+        if not have_reference:
+            raise CLIError("--description lagrangian: needs a reference frame (--reference-step)")
+        bad = [f for f in fields if f in EULERIAN_ONLY]
+        if bad:
+            raise CLIError(f"--description lagrangian: {', '.join(bad)} are Eulerian only; "
+                           "give --fields (e.g. mass,deformation,rates)")
+        if a.block:
+            raise CLIError("--description lagrangian: not with --block")
+    if a.domain == "walls":
+        try:
+            Domain.from_walls(first.walls, first.periodic)
+        except ValueError as e:
+            raise CLIError(f"--domain walls: {first.source}: TIMESTEP {first.step}: {e}; give "
+                           "--wall-log or a box xlo,xhi,ylo,yhi,zlo,zhi") from None
+    opts = {}
+    if a.domain is not None:
+        opts["domain"] = a.domain
+    if boundary != "none":
+        opts["boundary"] = boundary
+    if a.stderr:
+        opts["stderr"] = True
+    if coords != "xyz":
+        opts["coordinates"] = coords
+        if wall_box(first.walls) is not None:     # the sample is between the walls, each frame
+            opts["extent"] = "walls"
+    if a.description != "eulerian":
+        opts["description"] = a.description
+    return opts or None
+
+
 def cmd_fields(a) -> int:
     from . import io
     from .fields import resolve_fields
@@ -465,6 +539,8 @@ def cmd_fields(a) -> int:
         raise CLIError(f"--fields: {e}") from None
     if not fields:
         raise CLIError("--fields: names no field")
+    options = field_options(a, first, kernel, fields, reference is not None)
+    a.grid = a.grid or ("averaged" if options and options.get("coordinates") else "slab")
 
     # the sample: particles inside the walls (wall log) or the dump's box, a lone far one aside
     walls = wall_box(first.walls or (wall_log.row(first.step)[0] if wall_log is not None else None))
@@ -478,15 +554,37 @@ def cmd_fields(a) -> int:
                            "box or walls to place the grid on; give --grid slab --center x,y,z")
     if bounds is None:
         bounds = np.stack([a.center, a.center], axis=1)
-    shape_f = grid_shape(a.grid, bounds, spacing, n=a.n, plane=a.plane, pad=pad)
+    averaged = options is not None and options.get("coordinates")
+    if averaged:
+        # the averaged axes span the sample (the walls where known), the kept ones as --grid box
+        ext = np.array(bounds, float)
+        if walls is not None:
+            ext[:] = walls
+        for ax in range(3):
+            if first.periodic[ax] and box is not None:
+                ext[ax] = box[ax]
+        bounds = ext
+    grid_kind = "box" if averaged else a.grid
+    shape_f = grid_shape(grid_kind, bounds, spacing, n=a.n, plane=a.plane, pad=pad)
+    if averaged:
+        from .fields import parse_coordinates
+
+        for ax in parse_coordinates(averaged)[1]:
+            shape_f[ax] = 1.0
     n_voxels = float(np.prod(shape_f))
-    grid_txt = f"{a.grid} " + " x ".join(f"{v:.0f}" for v in shape_f)
+    grid_txt = (f"averaged ({averaged}) " if averaged else f"{a.grid} ") + " x ".join(
+        f"{v:.0f}" for v in shape_f)
     local_workers = a.workers if not a.scheduler else 1
     check_memory(a, grid_txt, n_voxels, fields, kernel, reference is not None, local_workers)
     _NOTE["grid"] = f"the {grid_txt} grid ({n_voxels:,.0f} voxels)"
-    grid = build_grid(a.grid, first, spacing, n=a.n, center=a.center, plane=a.plane, pad=pad,
-                      bounds=bounds)
-    _warn_outside(first, grid, a.grid, a.plane, kernel.cutoff)
+    if averaged:
+        from .grid import Grid
+
+        grid = Grid.averaged(bounds, spacing, averaged, pad=pad)
+    else:
+        grid = build_grid(a.grid, first, spacing, n=a.n, center=a.center, plane=a.plane, pad=pad,
+                          bounds=bounds)
+        _warn_outside(first, grid, a.grid, a.plane, kernel.cutoff)
     if engine == "liggghts" and not a.contacts and set(fields) & set(_CONTACT_FIELDS):
         log.warning("stress without --contacts: %s hold %s; give --contacts "
                     "'post/contacts.*.dump' (compute pair/gran/local)",
@@ -508,6 +606,7 @@ def cmd_fields(a) -> int:
         "width_spec": width_txt, "voxel_spec": voxel_txt, "grid_kind": a.grid,
         "frames": len(sel), "steps": sel, **kernel.as_dict(), "grid": grid.as_dict(),
         "fields": fields, "basename": a.basename, "block": a.block, "average": a.average,
+        "options": options,
     }
     if math.isnan(d):
         record["mean_diameter"] = None
@@ -515,9 +614,10 @@ def cmd_fields(a) -> int:
     series = SeriesOutput(out, a.basename, params, sel, resume=a.resume, overwrite=a.overwrite)
     series.check()
     log.info("cg fields: %d frames, %s kernel R = %.4g m (%s, d = %.4g m), cutoff %.4g m, "
-             "%s grid %s, voxel %.4g m, %d fields -> %s", len(sel), kernel.name, kernel.width,
-             width_txt, d, kernel.cutoff, a.grid, "x".join(map(str, grid.shape)), spacing,
-             len(fields), out)
+             "%s grid %s, voxel %.4g m, %d fields%s -> %s", len(sel), kernel.name, kernel.width,
+             width_txt, d, kernel.cutoff, grid_txt.split()[0], "x".join(map(str, grid.shape)),
+             spacing, len(fields), "" if not options else " (" + ", ".join(
+                 f"{k} {v}" for k, v in options.items()) + ")", out)
     stage = series.prepare()
     _NOTE["interrupt"] = (f"nothing in {out} was replaced; the frames done are kept in "
                           f"{stage} for --resume")
@@ -526,7 +626,7 @@ def cmd_fields(a) -> int:
                       wall_keywords=a.wall_keywords.split() if a.wall_keywords else None,
                       reference_step=ref_step, kernel=kernel.as_dict(), grid=grid.as_dict(),
                       fields=fields, out=stage, basename=a.basename, engine=engine,
-                      block=a.block)
+                      block=a.block, options=options)
     t0 = time.perf_counter()
     try:
         res = run_series(spec, sel, workers=a.workers, scheduler=a.scheduler, resume=True,
@@ -588,8 +688,9 @@ def make_parser():
                    help="kernel width R: e.g. 1.5d (d = mass-weighted mean diameter, default) or metres")
     f.add_argument("--kernel", default="gaussian", type=str.lower,
                    choices=["gaussian", "lucy", "heaviside"], help="gaussian (default), lucy or heaviside")
-    f.add_argument("--grid", default="slab", choices=["slab", "box"],
-                   help="slab: N x 3 x N in the xz-plane through the sample centre; box: full 3-D")
+    f.add_argument("--grid", choices=["slab", "box"],
+                   help="slab (default): N x 3 x N in the xz-plane through the sample centre; "
+                   "box: full 3-D")
     f.add_argument("--voxel", default="0.5R", type=_type(_length_type("R")),
                    help="voxel edge L: e.g. 0.5R (default) or metres")
     f.add_argument("--pad", default="0", type=_type(_length_type("R", allow_zero=True)),
@@ -620,6 +721,25 @@ def make_parser():
     f.add_argument("--block", type=_type(_block),
                    help="split each frame's grid into blocks of at most I,J,K voxels "
                    "(bounded memory for very large frames)")
+    f.add_argument("--domain", type=_type(parse_domain),
+                   help="material domain: 'walls' (the six wall planes of the wall log, every "
+                   "frame) or xlo,xhi,ylo,yhi,zlo,zhi in metres; voxels outside: 0 in sums, NaN "
+                   "in ratio fields, and a mask array")
+    f.add_argument("--boundary", type=str.lower, choices=["none", "renormalise", "linear"],
+                   help="near-wall correction inside --domain: renormalise (sums divided by the "
+                   "kernel's mass inside), linear (also u, v and gradients from a linear fit; "
+                   "default with --domain), none (default without)")
+    f.add_argument("--stderr", action="store_true",
+                   help="also write <field>_stderr (standard errors) for density, velocity, "
+                   "displacement, stress, strain and strain rate")
+    f.add_argument("--coordinates", default="xyz", type=_type(_coordinates),
+                   help="axes the fields depend on: xyz (default) or fewer, e.g. z or xz; the "
+                   "kernel is integrated across the sample along the others (MercuryCG's "
+                   "-coordinates)")
+    f.add_argument("--description", default="eulerian", type=str.lower,
+                   choices=["eulerian", "lagrangian"],
+                   help="eulerian (default: kernels at the current positions) or lagrangian "
+                   "(kernels at the reference positions; F = dx/dX, strain = sym(du/dX))")
     f.add_argument("--average", action="store_true",
                    help="also write the time average over the frames (basename_mean.vti/.npz)")
     f.add_argument("--basename", default="cg", type=_type(_basename))

@@ -35,7 +35,7 @@ from . import _core, periodic
 from .domain import Domain
 from .frame import Frame
 from .grid import Grid
-from .kernel import Gaussian, Kernel
+from .kernel import AveragedGaussian, Gaussian, Kernel
 
 # field name -> what it needs
 ALL_FIELDS = (
@@ -114,6 +114,7 @@ def _ratio_grad(grad_q, q, rho, grad_rho):
 def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
                  reference: Frame | None = None, fields=None, timings: dict | None = None,
                  domain=None, boundary: str = "none", stderr: bool = False,
+                 coordinates: str = "xyz", description: str = "eulerian",
                  _mass_max: float | None = None) -> FieldSet:
     """Coarse-grained fields of ``frame`` at the voxel centres of ``grid``.
 
@@ -134,6 +135,24 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     :func:`_fits_and_errors`); the fields themselves do not change.  With the defaults the
     result is bit for bit that of a call without these arguments.
 
+    ``coordinates``: the axes the fields depend on, ``"xyz"`` (default) or fewer, e.g.
+    ``"z"`` or ``"xz"`` (MercuryCG's averaged coordinates): the kernel is integrated
+    analytically over the other axes (:class:`cg.kernel.AveragedGaussian`) and the sums are
+    divided by the sample's extent along them, which is the grid's single cell along each
+    averaged axis (:meth:`cg.grid.Grid.averaged`).  Particles count when their centre lies in
+    that extent, contacts when their branch midpoint does; each field is then the mean over
+    the extent of the 3-D field of those particles.  Gaussian kernel; ``boundary='linear'``
+    is not available (the fit would be along the kept axes only).
+
+    ``description``: ``"eulerian"`` (default: kernels at the current positions, gradients
+    ∂/∂x; ``deformation_gradient`` holds the displacement gradient ∂u/∂x) or
+    ``"lagrangian"`` (kernels at the reference positions X_a of ``reference``, grid in the
+    reference configuration, gradients ∂/∂X: ``deformation_gradient`` is F = ∂x/∂X =
+    I + ∂u/∂X and ``strain`` = sym(∂u/∂X), so a homogeneous stretch gives ε_ii =
+    (L − L0)/L0 and det F − 1 = ΔV/V0).  The Lagrangian description gives the mass,
+    displacement and rate fields (density is then the reference density); stresses,
+    pressure, boundary force and power are Eulerian only.
+
     Returns a :class:`FieldSet` (a dict of arrays; scalars (nx, ny, nz),
     vectors (..., 3), tensors (..., 3, 3) with [..., α, β]).
     """
@@ -143,6 +162,17 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
         kernel = Gaussian(float(kernel))
     want = resolve_fields(fields, reference is not None, kernel)
     want_set = set(want)
+    kept, averaged = parse_coordinates(coordinates)
+    description = _check_description(description)
+    if description == "lagrangian":
+        if reference is None:
+            raise ValueError("description='lagrangian' needs a reference frame (the kernels sit "
+                             "at the reference positions)")
+        bad = [f for f in want if f in EULERIAN_ONLY]
+        if bad:
+            raise ValueError(f"{', '.join(bad)}: Eulerian fields only (the current "
+                             "configuration); ask for them with description='eulerian'")
+        frame, reference = _lagrangian_frames(frame, reference)
     tm = timings if timings is not None else {}
     boundary = _check_boundary(boundary)
     dom = Domain.resolve(domain, frame)
@@ -153,10 +183,36 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
         if not isinstance(kernel, Gaussian):
             raise ValueError(f"boundary={boundary!r} is implemented for the Gaussian kernel only, "
                              f"not {kernel.name}")
+    ck = kernel                   # the kernel of the compiled loops
+    if averaged:
+        if not isinstance(kernel, Gaussian):
+            raise ValueError(f"coordinates={coordinates!r}: averaged coordinates need the "
+                             f"Gaussian kernel, not {kernel.name}")
+        flat = [a for a in averaged if grid.shape[a] != 1]
+        if flat:
+            raise ValueError(f"coordinates={coordinates!r}: the grid must have one cell along "
+                             f"each averaged axis (the sample's extent), not {grid.shape} "
+                             "(see Grid.averaged)")
+        span = grid.bounds[averaged]
+        ck = AveragedGaussian(kernel, len(kept), float(np.prod(span[:, 1] - span[:, 0])))
+        if dom is not None:       # the kernel is integrated across the whole extent there
+            b = dom.bounds.copy()
+            b[averaged] = [-np.inf, np.inf]
+            dom = Domain(b, source=dom.source)
     stderr = bool(stderr)
     meta = _meta(frame, grid, kernel, reference, want)
     if dom is not None or boundary != "none" or stderr:
         meta.update(_option_meta(dom, boundary, stderr, frame))
+    if averaged:
+        meta.update(coordinates="".join("xyz"[a] for a in kept),
+                    averaged_extent=[[float(v) for v in row] for row in span],
+                    averaged_note=("kernel integrated analytically over the averaged axes and "
+                                   "divided by the extent; particles with centres, contacts "
+                                   "with branch midpoints inside it"))
+    if description == "lagrangian":
+        meta.update(description="lagrangian", description_note=(
+            "kernels at the reference positions X; gradients d/dX; deformation_gradient "
+            "F = I + du/dX, strain = sym(du/dX)"))
     if any(frame.periodic):
         # the images within the cutoff of the grid, as a non-periodic frame; the density floor
         # stays the whole frame's
@@ -181,6 +237,10 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     se = _stderr_wanted(want_set) if stderr else set()
     fit_v = lin and bool(want_set & {"velocity", "velocity_gradient", "strain_rate", "power_density"})
     fit_u = lin and bool(want_set & {"displacement", "deformation_gradient", "strain"})
+    afit = {}                      # averaged coordinates: the fit of cg.averaged instead
+    if averaged and lin:
+        afit = {"mV": fit_v, "mU": fit_u}
+        fit_v = fit_u = False
     tb_corr = corr and "boundary_force" in want_set
     if tb_corr:               # t̃_b needs σ̃ᶜ and Σ m V⊗V φ (see _boundary_corrections)
         need_rho = need_p = True
@@ -232,10 +292,22 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     A = None
     if cols:
         W = np.ascontiguousarray(np.concatenate(cols, axis=1))
+        pos = frame.positions
+        if averaged:
+            sel = _in_extent(pos, averaged, span)
+            pos, W = _project(pos[sel], averaged, grid), np.ascontiguousarray(W[sel])
+            meta["n_particles_in_extent"] = int(sel.sum())
         if need_mom or need_sq:
-            A = _core.point_sums_ext(frame.positions, W, ngrad, grid, kernel, mom=need_mom, sq=need_sq)
+            A = _core.point_sums_ext(pos, W, ngrad, grid, ck, mom=need_mom, sq=need_sq)
         else:
-            A = _core.point_sums(frame.positions, W, ngrad, grid, kernel)
+            A = _core.point_sums(pos, W, ngrad, grid, ck)
+        if any(afit.values()):
+            from . import averaged as _avg
+
+            ser = {c: (U if c == "mU" else V)[sel] for c, on in afit.items() if on}
+            afit = _avg.linear_fit(frame.positions[sel], pos, m[sel], ser, grid, ck, kept,
+                                   stderr=bool(se), shifts={c: shifts.get(c + "2", np.zeros(3))
+                                                            for c in ser})
     tm["particles"] = _time.perf_counter() - t0
     nb = nq + 3 * ngrad
 
@@ -254,7 +326,7 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
             # a frame-level floor (not the grid's max), so that any block of a grid gives the
             # same answer as the whole grid
             mmax = float(frame.masses.max(initial=0.0)) if _mass_max is None else _mass_max
-            floor = RHO_FLOOR * mmax * float(kernel.value(0.0))
+            floor = RHO_FLOOR * mmax * float(ck.value(0.0))
             empty = rho <= floor
             rho_safe = np.where(empty, np.nan, rho)
         if "density" in want_set:
@@ -305,21 +377,29 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
             p0 = np.concatenate([p0, frame.wall_point])
             lp = np.concatenate([lp, lw])
             fp = np.concatenate([fp, frame.wall_force])
+        wp, wf = frame.wall_point, frame.wall_force
+        if averaged:
+            sel = _in_extent(p0 + 0.5 * lp, averaged, span)
+            p0, lp, fp = p0[sel], lp[sel], fp[sel]
+            wsel = _in_extent(wp, averaged, span)
+            wp, wf = _project(wp[wsel], averaged, grid), wf[wsel]
         if need_contacts:
             wt = -np.einsum("ni,nj->nij", fp, lp).reshape(-1, 9)
+            if averaged:      # the weights keep the whole branch; the kernel sees its kept part
+                p0, lp = _project(p0, averaged, grid), _project(lp, averaged, None)
             if need_cse:
-                cs = _core.segment_sums(p0, lp, np.concatenate([wt, wt * wt], axis=1), grid, kernel,
+                cs = _core.segment_sums(p0, lp, np.concatenate([wt, wt * wt], axis=1), grid, ck,
                                         sq=True)
                 sc = np.ascontiguousarray(cs[..., :9]).reshape(*grid.shape, 3, 3)
                 cse = (cs[..., 9:18], cs[..., 18], cs[..., 19])
             else:
-                sc = _core.segment_sums(p0, lp, wt, grid, kernel).reshape(*grid.shape, 3, 3)
+                sc = _core.segment_sums(p0, lp, wt, grid, ck).reshape(*grid.shape, 3, 3)
             if "contact_stress" in want_set:
                 out["contact_stress"] = sc
         tm["contacts"] = _time.perf_counter() - t0
         if "boundary_force" in want_set:
             t0 = _time.perf_counter()
-            out["boundary_force"] = _core.point_sums(frame.wall_point, frame.wall_force, 0, grid, kernel)
+            out["boundary_force"] = _core.point_sums(wp, wf, 0, grid, ck)
             tm["boundary"] = _time.perf_counter() - t0
 
     t0 = _time.perf_counter()
@@ -335,7 +415,7 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
             out["power_density"] = np.einsum("...ij,...ij->...", sigma, rate)
     tm["derived"] += _time.perf_counter() - t0
     if dom is None and not corr and not se:
-        return FieldSet(grid, out.meta, {f: out[f] for f in want})
+        return _finish(FieldSet(grid, out.meta, {f: out[f] for f in want}), description)
 
     # ---- domain, boundary corrections, standard errors --------------------------------
     t0 = _time.perf_counter()
@@ -348,8 +428,10 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     extra = {}
     if corr:
         extra.update(_boundary_corrections(out, want_set, sums, val, grid, kernel, dom, meta))
-    extra.update(_fits_and_errors(out, want_set, se, sums, grad_m, grad, val, kernel, fit_u, fit_v,
+    extra.update(_fits_and_errors(out, want_set, se, sums, grad_m, grad, val, ck, fit_u, fit_v,
                                   extra.get("M"), inside, meta))
+    if afit:
+        _apply_averaged_fit(out, extra, afit, want_set, se, extra.get("M"))
     res = {f: out[f] for f in want}
     res.update({k: extra[k] for k in sorted(extra) if k.endswith("_stderr")})
     if inside is not None:
@@ -359,7 +441,87 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
         res["mask"] = inside.astype(np.uint8)
         meta["domain_voxels_inside"] = int(inside.sum())
     tm["domain"] = _time.perf_counter() - t0
-    return FieldSet(grid, out.meta, res)
+    return _finish(FieldSet(grid, out.meta, res), description)
+
+
+def _apply_averaged_fit(out, extra, afit, want_set, se, M):
+    """The fitted u, v and gradients of cg.averaged in place of the weighted means."""
+    for col, field, gfield, sfield in (("mU", "displacement", "deformation_gradient", "strain"),
+                                       ("mV", "velocity", "velocity_gradient", "strain_rate")):
+        if col not in afit:
+            continue
+        y, G, yse, gse = afit[col]
+        for name, val in ((field, y), (gfield, G), (sfield, _sym(G))):
+            if name in want_set:
+                out[name] = val
+        if field + "_stderr" in se:
+            extra[field + "_stderr"] = yse
+        if sfield + "_stderr" in se:
+            var = gse ** 2
+            extra[sfield + "_stderr"] = np.sqrt(0.25 * (var + np.swapaxes(var, -1, -2))
+                                                + 0.5 * np.eye(3) * var)
+        if col == "mV" and "power_density" in want_set and "stress" in out:
+            out["power_density"] = np.einsum("...ij,...ij->...", out["stress"], _sym(G))
+
+
+def _finish(fs, description):
+    if description == "lagrangian" and "deformation_gradient" in fs:
+        fs["deformation_gradient"] = fs["deformation_gradient"] + np.eye(3)   # F = I + ∂u/∂X
+    return fs
+
+
+COORDINATES = ("xyz", "xy", "xz", "yz", "x", "y", "z")
+DESCRIPTIONS = ("eulerian", "lagrangian")
+EULERIAN_ONLY = {"contact_stress", "kinetic_stress", "stress", "pressure", "boundary_force",
+                 "power_density"}
+
+
+def parse_coordinates(coordinates):
+    """``"xz"`` → ((0, 2), [1]): the kept axes and the averaged ones (any order of letters)."""
+    text = "xyz" if coordinates is None else str(coordinates).strip().lower()
+    if not text or any(c not in "xyz" for c in text) or len(set(text)) != len(text):
+        raise ValueError(f"coordinates must name distinct axes among x, y, z (e.g. xyz, xz, z), "
+                         f"got {coordinates!r}")
+    kept = tuple(a for a in range(3) if "xyz"[a] in text)
+    return kept, [a for a in range(3) if a not in kept]
+
+
+def _check_description(description):
+    d = "eulerian" if description is None else str(description).strip().lower()
+    if d not in DESCRIPTIONS:
+        raise ValueError(f"description must be eulerian or lagrangian, got {description!r}")
+    return d
+
+
+def _in_extent(points, axes, span):
+    p = points[:, axes]
+    return np.all((p >= span[:, 0]) & (p <= span[:, 1]), axis=1)
+
+
+def _project(points, axes, grid):
+    """Points moved onto the grid's cell centre along the averaged axes (vectors: zeroed)."""
+    out = np.array(points, dtype=float, copy=True)
+    out[:, axes] = 0.0 if grid is None else grid.center[axes]
+    return np.ascontiguousarray(out)
+
+
+def _lagrangian_frames(frame, reference):
+    """A frame at the reference positions X = x − U (with the current velocities and masses)
+    and a reference whose displacement from it is U, so that the Eulerian machinery computes
+    the Lagrangian fields."""
+    import dataclasses
+
+    if frame.lees_edwards is not None or reference.lees_edwards is not None:
+        raise ValueError("description='lagrangian' is not implemented for Lees-Edwards boxes")
+    U = frame.displacements(reference)
+    X0 = frame.positions - U
+    common = dict(velocities=frame.velocities, radii=frame.radii, masses=frame.masses,
+                  ids=frame.ids, box=reference.box, periodic=reference.periodic)
+    lag = Frame(positions=X0, time=frame.time, step=frame.step, walls=reference.walls,
+                source=frame.source, meta=dict(frame.meta), **common)
+    ref = Frame(positions=X0 - U, time=reference.time, step=reference.step,
+                source=reference.source, **common)
+    return lag, ref
 
 
 def _check_boundary(boundary):

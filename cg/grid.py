@@ -56,6 +56,23 @@ class Grid:
         centre = 0.5 * (lo + hi)
         return cls(centre - 0.5 * shape * spacing, spacing, shape)
 
+    @classmethod
+    def averaged(cls, bounds, spacing, coordinates="xyz", pad=0.0):
+        """A grid for averaged coordinates (``coarse_grain(coordinates=...)``): as :meth:`box`
+        along the kept axes (``coordinates``, e.g. ``"z"`` or ``"xz"``), and one cell spanning
+        ``bounds`` exactly along each averaged axis (the extent the fields are averaged over)."""
+        from .fields import parse_coordinates
+
+        kept, averaged = parse_coordinates(coordinates)
+        b = np.asarray(bounds, float).reshape(3, 2)
+        if not np.all(np.isfinite(b)) or not np.all(b[:, 1] > b[:, 0]):
+            raise ValueError(f"averaged grid: bounds must be finite with lower < upper, got {b.tolist()}")
+        g = cls.box(b, spacing, pad=pad)
+        origin, sp, shape = list(g.origin), list(g.spacing), list(g.shape)
+        for a in averaged:
+            origin[a], sp[a], shape[a] = b[a, 0], b[a, 1] - b[a, 0], 1
+        return cls(origin, sp, shape)
+
     def moved(self, origin=None, center=None):
         """The same grid with a new origin (or re-centred), e.g. following a wheel."""
         if center is not None:

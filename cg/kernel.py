@@ -42,7 +42,7 @@ import math
 import numpy as np
 from scipy.special import erf
 
-GAUSSIAN, LUCY, HEAVISIDE = 0, 1, 2
+GAUSSIAN, LUCY, HEAVISIDE, GAUSS_MARGINAL1, GAUSS_MARGINAL2 = 0, 1, 2, 3, 4
 
 
 def _clip(x, p, l, c):
@@ -198,6 +198,77 @@ class Heaviside(Kernel):
         d, ln, safe, s0, h2, lo, hi = _clip(x, p, l, self.cutoff)
         frac = np.clip(hi - lo, 0.0, None)
         return np.where(safe, self.norm * frac, self.value(np.linalg.norm(d, axis=1)))
+
+
+class AveragedGaussian(Kernel):
+    r"""The truncated Gaussian integrated analytically over the averaged axes of a sample and
+    divided by the sample's extent A along them (averaged coordinates, MercuryCG's
+    ``-coordinates Z`` or ``XZ``).  It depends on the distance r in the kept axes only:
+
+    * one kept axis (two averaged):  φ(r) = [e^{−r²/2R²} − e^{−q²/2}] / (√(2π) R Z A);
+    * two kept axes (one averaged):  φ(r) = e^{−r²/2R²} erf(√(c² − r²)/√2R) / (2π R² Z A),
+
+    for r < c = qR, 0 beyond (Z = Z(q) of :class:`Gaussian`).  These are the exact integrals
+    of the 3-D kernel across its cutoff ball, so a field in averaged coordinates is exactly the
+    mean over the sample's extent of the 3-D field of the particles inside it, and integrates to
+    the same totals.  Both vanish at the cutoff, so the gradient is the true derivative
+    (``gradient_scale`` 1; no surface term is lost): with ∇φ = g·d,
+    g = −e^{−r²/2R²}/(R² Z′) for one kept axis and
+    g = −[e^{−r²/2R²} erf(s/√2R)/R² + √(2/π) e^{−q²/2}/(R s)]/(2π R² Z A), s = √(c² − r²), for two
+    (Z′ = √(2π) R Z A).  Line integrals use 16-point Gauss–Legendre on each side of the foot
+    point in the compiled core."""
+
+    name = "gaussian"
+
+    def __init__(self, base: "Gaussian", kept: int, extent: float = 1.0):
+        if not isinstance(base, Gaussian):
+            raise ValueError(f"averaged coordinates need the Gaussian kernel, not {base.name}")
+        if kept not in (1, 2):
+            raise ValueError(f"averaged coordinates keep 1 or 2 axes, got {kept}")
+        extent = float(extent)
+        if not (extent > 0 and math.isfinite(extent)):
+            raise ValueError(f"the averaged extent must be positive and finite, got {extent}")
+        super().__init__(base.width)
+        self.base = base
+        self.kept = kept
+        self.extent = extent
+        self.cutoff = base.cutoff
+        self.cutoff_factor = base.cutoff_factor
+        self.code = GAUSS_MARGINAL1 if kept == 1 else GAUSS_MARGINAL2
+        R, Z = self.width, base.mass_inside
+        self.norm = (1.0 / (math.sqrt(2 * math.pi) * R * Z) if kept == 1
+                     else 1.0 / (2 * math.pi * R * R * Z)) / extent
+        self._tail = math.exp(-0.5 * base.cutoff_factor ** 2)
+
+    def as_dict(self) -> dict:
+        return self.base.as_dict()
+
+    def value(self, r):
+        r = np.asarray(r, float)
+        R, c = self.width, self.cutoff
+        e = np.exp(-r * r / (2 * R * R))
+        if self.kept == 1:
+            v = e - self._tail
+        else:
+            v = e * erf(np.sqrt(np.maximum(c * c - r * r, 0.0)) / (math.sqrt(2) * R))
+        return np.where(r < c, self.norm * v, 0.0)
+
+    def gradient(self, d):
+        d = np.asarray(d, float)
+        r = np.linalg.norm(d, axis=-1)
+        R, c = self.width, self.cutoff
+        e = np.exp(-r * r / (2 * R * R))
+        if self.kept == 1:
+            g = -self.norm * e / (R * R)
+        else:
+            s = np.sqrt(np.maximum(c * c - r * r, 0.0))
+            with np.errstate(divide="ignore"):
+                g = -self.norm * (e * erf(s / (math.sqrt(2) * R)) / (R * R)
+                                  + math.sqrt(2 / math.pi) * self._tail / (R * np.where(s > 0, s, np.inf)))
+        return np.where(r < c, g, 0.0)[..., None] * d
+
+    def line_integral(self, x, p, l):
+        return self.line_integral_quad(x, p, l)
 
 
 KERNELS = {"gaussian": Gaussian, "lucy": Lucy, "heaviside": Heaviside}

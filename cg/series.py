@@ -44,6 +44,9 @@ class SeriesSpec:
     block: Optional[list] = None                      # block decomposition inside each frame
     threads: Optional[int] = None                     # numba threads per task
     formats: list = field(default_factory=lambda: ["vti", "npz"])   # files written per frame
+    # coarse_grain's domain, boundary, stderr, coordinates and description (None: defaults);
+    # "extent": "walls" takes the averaged axes' extent from each frame's wall-log row
+    options: Optional[dict] = None
 
     def read_kwargs(self):
         return dict(dt=self.dt, pair_keywords=self.pair_keywords, wall_keywords=self.wall_keywords,
@@ -59,7 +62,7 @@ def iter_spec_frames(spec: SeriesSpec, steps=None, contacts: bool = True):
     if spec.engine != "liggghts":
         raise ValueError(f"unknown engine {spec.engine!r} (liggghts or yade)")
     if not contacts:
-        return io.iter_frames(spec.particles, steps=steps, dt=spec.dt)
+        return io.iter_frames(spec.particles, steps=steps, dt=spec.dt, wall_log=spec.wall_log)
     return io.iter_frames(spec.particles, spec.contacts, spec.walls, steps=steps, **spec.read_kwargs())
 
 
@@ -118,11 +121,39 @@ def compute_frame(spec: SeriesSpec, step: int, frame=None):
     grid = Grid(g["origin"], g["spacing"], g["shape"])
     kernel = kernel_from_dict(spec.kernel)
     ref = _reference(spec)
+    opts = dict(spec.options or {})
+    moving = opts.pop("extent", None) == "walls"
+    if moving:
+        grid = walls_extent(grid, frame, opts.get("coordinates"))
     if spec.block:
-        f = coarse_grain_blocks(frame, grid, kernel, reference=ref, fields=spec.fields, block=spec.block)
+        f = coarse_grain_blocks(frame, grid, kernel, reference=ref, fields=spec.fields,
+                                block=spec.block, **opts)
     else:
-        f = coarse_grain(frame, grid, kernel, reference=ref, fields=spec.fields)
+        f = coarse_grain(frame, grid, kernel, reference=ref, fields=spec.fields, **opts)
+    if spec.options:
+        f.meta["options"] = spec.options
+    if moving:       # this frame's grid is the series grid with the walls' extent
+        f.meta["series_grid"] = dict(spec.grid)
     return frame, f
+
+
+def walls_extent(grid, frame, coordinates):
+    """``grid`` with its averaged axes' single cell spanning the frame's wall planes (the
+    extent moves with the walls; the kept axes stay as they are)."""
+    from .domain import Domain
+    from .fields import parse_coordinates
+    from .grid import Grid
+
+    kept, averaged = parse_coordinates(coordinates)
+    b = Domain.from_walls(frame.walls, frame.periodic).bounds
+    origin, sp = list(grid.origin), list(grid.spacing)
+    for a in averaged:
+        lo, hi = b[a]
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise ValueError(f"{frame.source}: TIMESTEP {frame.step}: the wall-log row has no "
+                             f"{'xyz'[a]} walls to average over")
+        origin[a], sp[a] = float(lo), float(hi - lo)
+    return Grid(origin, sp, grid.shape)
 
 
 def process_frame(spec: SeriesSpec, index: int, step: int, average: bool = False):
@@ -284,7 +315,8 @@ def _run_series(spec, steps, workers, scheduler, resume, average, progress, dash
         grid = Grid(g["origin"], g["spacing"], g["shape"])
         res = mean.result()
         meta = {"kind": "time average", "frames": mean.n, **spec.kernel, "grid": g,
-                "source": spec.particles, "steps": [int(s) for s in steps]}
+                "source": spec.particles, "steps": [int(s) for s in steps],
+                "options": spec.options}
         write_vti(os.path.join(spec.out, f"{spec.basename}_mean.vti"), grid, res, meta)
         write_npz(os.path.join(spec.out, f"{spec.basename}_mean.npz"), grid, res, meta)
         out["mean"] = res
@@ -302,9 +334,9 @@ class SeriesFolderError(ValueError):
 
 #: run.json entries that decide what a frame holds (besides its step)
 PARAM_KEYS = ("engine", "files", "dt", "pair_keywords", "wall_keywords", "reference_step",
-              "kernel", "width", "cutoff", "grid", "fields", "basename")
+              "kernel", "width", "cutoff", "grid", "fields", "basename", "options")
 #: the same read from each frame's own metadata
-FRAME_KEYS = ("kernel", "width", "cutoff", "grid", "fields", "reference_step")
+FRAME_KEYS = ("kernel", "width", "cutoff", "grid", "fields", "reference_step", "options")
 RUN_JSON = "run.json"
 
 
@@ -479,6 +511,7 @@ class SeriesOutput:
                 self.redone.append(str(p))
                 return False
             got = {key: meta.get(key) for key in FRAME_KEYS}
+            got["grid"] = meta.get("series_grid", got["grid"])
             if meta.get("step") != step or _plain(got) != _plain(want):
                 log.info("resume: redoing frame %d: %s holds other parameters or step", k, p)
                 self.redone.append(str(p))

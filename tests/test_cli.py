@@ -140,3 +140,101 @@ def test_yade_frames_through_the_same_cli(tmp_path):
     c = (25, 1, 25)
     assert fy["density"][c] == pytest.approx(fl["density"][c], rel=1e-3)
     assert fy["pressure"][c] == pytest.approx(fl["pressure"][c], rel=1e-2)
+
+
+# --- near-wall options, averaged coordinates, Lagrangian description -------------------
+def run_walls(out, *extra):
+    return run_fields(out, "--wall-log", str(DATA / "walls.txt"), *extra)
+
+
+def test_domain_walls_boundary_and_stderr(tmp_path):
+    """--domain walls (boundary linear by default) writes the mask and the standard errors,
+    records the options, and raises the near-wall density the plain kernel halves."""
+    assert run_walls(tmp_path / "c", "--domain", "walls", "--stderr", "--fields",
+                     "density,velocity,stress") == 0
+    assert run_walls(tmp_path / "p", "--fields", "density") == 0
+    grid, f, meta = read_npz(tmp_path / "c" / "cg_00001.npz")
+    _, fp, _ = read_npz(tmp_path / "p" / "cg_00001.npz")
+    assert meta["options"] == {"domain": "walls", "boundary": "linear", "stderr": True}
+    assert meta["boundary"] == "linear" and meta["domain"]["source"] == "walls"
+    for name in ("mask", "density_stderr", "velocity_stderr", "stress_stderr"):
+        assert name in f
+    inside = f["mask"].astype(bool)
+    assert 0 < inside.sum() < inside.size
+    assert np.all(f["density"][~inside] == 0) and np.isnan(f["velocity"][~inside]).all()
+    # the sample's x walls at ±0.103 m: the voxel next to a wall holds about half the kernel
+    x = grid.axis(0)
+    i = int(np.flatnonzero(inside[:, 1, 25])[0])
+    assert fp["density"][i, 1, 25] < 0.7 * fp["density"][25, 1, 25]
+    assert f["density"][i, 1, 25] > 0.85 * f["density"][25, 1, 25]
+    assert x[i] > meta["domain"]["bounds"][0][0]
+    run = json.loads((tmp_path / "c" / "run.json").read_text())
+    assert run["options"]["boundary"] == "linear"
+    # other options on --resume are refused (the folder holds another series)
+    assert run_walls(tmp_path / "c", "--domain", "walls", "--boundary", "renormalise",
+                     "--fields", "density,velocity,stress", "--resume") == 2
+
+
+def test_averaged_coordinates_follow_the_walls(tmp_path):
+    """--coordinates z with a wall log: one cell spanning the walls in x and y, each frame's
+    own; ∫ρ dz · A holds the mass of the particles (with --pad 3R the profile holds it all)."""
+    from cg import io
+
+    assert run_walls(tmp_path, "--coordinates", "z", "--pad", "3R", "--fields",
+                     "density,velocity,stress") == 0
+    frames = list(io.iter_frames(str(DATA / "part.*.dump"), dt=5e-5,
+                                 wall_log=str(DATA / "walls.txt")))
+    exts = []
+    for k, fr in enumerate(frames):
+        grid, f, meta = read_npz(tmp_path / f"cg_{k:05d}.npz")
+        assert grid.shape[:2] == (1, 1) and meta["coordinates"] == "z"
+        w = fr.walls
+        assert grid.origin[0] == pytest.approx(w["xlo_x"]) and grid.spacing[1] == pytest.approx(
+            w["yhi_y"] - w["ylo_y"])
+        A = grid.spacing[0] * grid.spacing[1]
+        assert f["density"].sum() * grid.spacing[2] * A == pytest.approx(fr.masses.sum(), rel=2e-3)
+        exts.append(grid.spacing[0])
+        assert meta["series_grid"]["shape"] == list(grid.shape)
+    assert exts[0] != exts[1]                                   # the walls moved
+    # in the domain between the walls, renormalised: outside it 0, inside ρ̃ = ρ/M ≥ ρ
+    assert run_walls(tmp_path / "d", "--coordinates", "z", "--pad", "3R", "--fields", "density",
+                     "--domain", "walls") == 0
+    grid, fd, meta = read_npz(tmp_path / "d" / "cg_00001.npz")
+    _, f1, _ = read_npz(tmp_path / "cg_00001.npz")
+    assert meta["boundary"] == "linear"
+    inside = fd["mask"].astype(bool)
+    assert np.all(fd["density"][~inside] == 0) and np.all(fd["density"][inside] >= f1["density"][inside])
+    assert run_walls(tmp_path / "g", "--coordinates", "z", "--grid", "slab") == 2
+
+
+def test_lagrangian_description_cli(tmp_path, capsys):
+    assert run_fields(tmp_path / "l", "--description", "lagrangian", "--fields",
+                      "density,deformation") == 0
+    grid, f, meta = read_npz(tmp_path / "l" / "cg_00001.npz")
+    assert meta["description"] == "lagrangian"
+    F = f["deformation_gradient"][25, 1, 25]
+    assert np.abs(F - np.eye(3)).max() < 0.05 and np.abs(F - np.eye(3)).max() > 0
+    assert np.allclose(f["strain"], 0.5 * (f["deformation_gradient"]
+                       + np.swapaxes(f["deformation_gradient"], -1, -2)) - np.eye(3), equal_nan=True)
+    capsys.readouterr()
+    assert run_fields(tmp_path / "s", "--description", "lagrangian") == 2
+    assert "Eulerian only" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args,msg", [
+    (["--boundary", "linear"], "--boundary linear: needs --domain"),
+    (["--domain", "walls"], "--domain walls:"),
+    (["--domain", "0,1,0,1,0"], "--domain:"),
+    (["--domain", "1,0,0,1,0,1"], "--domain:"),
+    (["--coordinates", "q"], "--coordinates:"),
+    (["--coordinates", "z", "--kernel", "lucy"], "--coordinates z: averaged coordinates need"),
+    (["--coordinates", "z", "--block", "4"], "--coordinates z: not with --block"),
+    (["--boundary", "renormalise", "--domain", "0,1,0,1,0,1", "--kernel", "lucy"], "--boundary"),
+    (["--description", "lagrangian", "--reference-step", "none", "--fields", "density"],
+     "--description lagrangian: needs a reference"),
+])
+def test_option_errors_are_one_line(tmp_path, capsys, args, msg):
+    assert run_fields(tmp_path / "o", *args) == 2
+    err = capsys.readouterr().err
+    assert msg in err and err.count("error") == 1 and "Traceback" not in err
+    assert not (tmp_path / "o").exists() or not list((tmp_path / "o").glob("*.vti"))
