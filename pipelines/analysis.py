@@ -42,6 +42,11 @@ class Context:
     shear_log: dict | None = None
     first_particles: dict | None = None    # positions, radii, ids of the reference frame
     last_particles: dict | None = None     # same, last frame
+    # for the near-wall and Lagrangian extras (pipelines.nearwall); None: not computed
+    read_frames: object = None             # callable(steps) -> frames with their walls
+    read_frames_contacts: object = None    # the same with contacts (for stresses)
+    kernel: object = None
+    reference: object = None               # the reference frame (X(0))
 
 
 @dataclass
@@ -266,17 +271,101 @@ def _iso(ctx, s):
         m[key] = st
         prof[key] = {"x": s.x, "cg": cgp, "ana": ana, "err": err, "t": float(t[k]),
                      "lo": lo, "hi": hi, "interval": st["interval"]}
+    if ctx.read_frames is not None and prof:
+        _iso_extras(ctx, s, R, m, prof, k_u, k_v, margin, t_from, t_to)
     if "u_x" in m:
-        m["boundary_distance_r"] = {"value": m["u_x"]["boundary_distance_r"],
-                                    "value_m": m["u_x"]["boundary_distance"],
-                                    "v_x_value": m.get("v_x", {}).get("boundary_distance_r"),
-                                    "from": "u_x profile", "threshold": PROFILE_THRESHOLD}
+        # on the corrected profile: u_x(x) in averaged coordinates with the linear fit in the
+        # walls' domain (the slab's, corrected or not, are kept beside it)
+        src = m.get("u_x_averaged") or m["u_x"]
+        m["boundary_distance_r"] = {
+            "value": src["boundary_distance_r"], "value_m": src["boundary_distance"],
+            "v_x_value": (m.get("v_x_averaged") or m.get("v_x", {})).get("boundary_distance_r"),
+            "plain_value": m["u_x"]["boundary_distance_r"],
+            "slab_corrected_value": m.get("u_x_corrected", {}).get("boundary_distance_r"),
+            "from": ("u_x(x), averaged coordinates (y, z), domain walls, boundary linear"
+                     if "u_x_averaged" in m else "u_x profile (slab)"),
+            "threshold": PROFILE_THRESHOLD}
     info = {"phases": ph, "window": [t_from, t_to], "rate_window": [t_from, ph["t_first_stop"]],
             "t_end_frame": float(t[k_u]), "t_v_frame": float(t[k_v])}
     plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx), "a42": a42, "profiles": prof,
             "window": (t_from, t_to), "rate_window": (t_from, ph["t_first_stop"]),
             "sigma": s.avg["sigma"], "eps": s.avg["eps"]}
     return m, info, plot
+
+
+def _iso_extras(ctx, s, R, m, prof, k_u, k_v, margin, t_from, t_to):
+    """u_x and v_x corrected and in averaged coordinates, and ΔV/V0 = det F − 1 (Lagrangian)."""
+    from . import nearwall
+
+    t = s.time
+    c0, L0 = ref.box_center(ctx.wall_log)[0], ref.box_lengths(ctx.wall_log)[0]
+    want = {key: k for key, k in (("u_x", k_u), ("v_x", k_v)) if key in prof}
+    frames = {int(fr.step): fr for fr in ctx.read_frames(sorted({int(s.step[k]) for k in want.values()}))}
+    for key, k in want.items():
+        c, L = R["c"][k], R["L"][k]
+        field = "displacement" if key == "u_x" else "velocity"
+        var = nearwall.profile_variants(frames[int(s.step[k])], ctx.reference, ctx.kernel, ctx.grid,
+                                        field, 0, 0, c, L, REGION_FRAC)
+        if key == "u_x":
+            ana = lambda x: ref.affine_displacement(x, c0[0], L0[0], c[0], L[0])   # noqa: E731
+        else:
+            ana = lambda x: ref.affine_velocity(x, c[0], L[0], R["v_c"][k][0], R["L_dot"][k][0])  # noqa: E731
+        lo, hi = c[0] - L[0] / 2, c[0] + L[0] / 2
+        st, pl = nearwall.variant_errors(var, ana, lo, hi, margin, "max", PROFILE_THRESHOLD,
+                                         ctx.mean_radius, t[k])
+        for name in ("corrected", "averaged"):
+            m[f"{key}_{name}"] = st[name]
+        prof[key]["variants"] = pl
+    steps, times, F, E = nearwall.lagrangian_series(ctx.read_frames(list(map(int, s.step))),
+                                                    ctx.reference, ctx.kernel, ctx.grid, c0, L0,
+                                                    REGION_FRAC)
+    dV = np.linalg.det(F) - 1.0
+    m["tr_eps_lagrangian"] = M.series_error(t, dV, R["tr_eps"], t_from, t_to)
+    m["tr_eps_lagrangian"]["note"] = "det F − 1 (F = ∂x/∂X, kernels at X) vs ΔV/V0"
+    s.avg["F_lagrangian"], s.avg["eps_lagrangian"] = F, E
+    if ctx.read_frames_contacts is not None:
+        _iso_windowed(ctx, s, m, prof, k_v, margin, t_from)
+
+
+def _iso_windowed(ctx, s, m, prof, k_v, margin, t_from):
+    """tr ε̇, S and v_x from displacement velocities against the walls' window averages."""
+    from . import nearwall, windowed
+
+    ph = _windows(ctx)
+    # only the frames the rate metrics and the v_x profile use (their neighbours' particles
+    # are read for the displacement velocities)
+    t = s.time
+    use = M.window(t, t_from, ph["t_first_stop"], include_to=False)
+    use[k_v] = True
+    rs, vprof = windowed.rate_series(ctx.read_frames_contacts, ctx.read_frames,
+                                     [int(v) for v in s.step[use]], ctx.reference, ctx.kernel,
+                                     ctx.grid, ctx.wall_log, REGION_FRAC,
+                                     profile_steps=[int(s.step[k_v])], all_steps=list(map(int, s.step)))
+    W = windowed.window_references(ctx.wall_log, rs["t"], rs["t_minus"], rs["t_plus"])
+    # frames whose whole window lies in the full-speed phase
+    t_end = ph["t_first_stop"]
+    inwin = (rs["t_minus"] >= ph["t_full"] - 1e-9) & (rs["t_plus"] <= t_end + 1e-9)
+    tt = np.where(inwin, rs["t"], -np.inf)
+    for key, ours, theirs in (("tr_eps_rate", rs["tr_eps_rate"], W["tr_eps_rate"]),
+                              ("S", rs["S"], W["S"])):
+        e = M.series_error(tt, ours, theirs, t_from, t_end)
+        e["note"] = ("displacement velocities over the neighbouring dumps against the walls' "
+                     "motion over the same window")
+        e["window_s"] = float(np.median(rs["t_plus"] - rs["t_minus"]))
+        m[f"{key}_displacement"] = e
+    s.avg["windowed"] = {**rs, "ref_tr_eps_rate": W["tr_eps_rate"], "ref_S": W["S"]}
+    k = k_v
+    step = int(s.step[k])
+    if step in vprof and "v_x" in prof:
+        i = int(np.argmin(np.abs(rs["t"] - s.time[k])))
+        c, L, vc, Ld = W["c"][i], W["L"][i], W["v_c"][i], W["L_dot"][i]
+        lo, hi = c[0] - L[0] / 2, c[0] + L[0] / 2
+        ana = lambda x: ref.affine_velocity(x, c[0], L[0], vc[0], Ld[0])      # noqa: E731
+        st, pl = nearwall.variant_errors({"displacement": vprof[step]}, ana, lo, hi, margin, "max",
+                                         PROFILE_THRESHOLD, ctx.mean_radius, s.time[k])
+        st["displacement"]["window"] = vprof[step]["window"]
+        m["v_x_displacement"] = st["displacement"]
+        prof["v_x"].setdefault("variants", {})["displacement"] = pl["displacement"]
 
 
 def _gravity(ctx, s):
@@ -413,6 +502,16 @@ def _triax(ctx, s):
     m["P"] = M.series_error(t, cg["P"], R["P_mean_stress"], t_from, t_to)
     for i, c in enumerate("xyz"):
         m[f"sigma_{c}{c}"] = M.series_error(t, cg["sigma_ii"][:, i], R["p_axis"][:, i], t_from, t_to)
+    if ctx.read_frames is not None:
+        from . import nearwall
+
+        c0, L0 = ref.box_center(ctx.wall_log)[0], ref.box_lengths(ctx.wall_log)[0]
+        _, _, F, E = nearwall.lagrangian_series(ctx.read_frames(list(map(int, s.step))),
+                                                ctx.reference, ctx.kernel, ctx.grid, c0, L0,
+                                                REGION_FRAC)
+        for i, c in enumerate("xyz"):
+            m[f"eps_{c}{c}_lagrangian"] = M.series_error(t, E[:, i, i], R["eps_ii"][:, i], t_from, t_to)
+        s.avg["F_lagrangian"], s.avg["eps_lagrangian"] = F, E
     info = {"phases": ph, "window": [t_from, t_to]}
     plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx), "window": (t_from, t_to),
             "sigma": s.avg["sigma"], "eps": s.avg["eps"]}

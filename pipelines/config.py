@@ -135,4 +135,22 @@ QUANTITY_LABELS = {
     "eps_zz_eulerian": "ε_zz,CG vs (L−L0)/L",
     "eps_xz": "ε_xz,CG vs ½ tan θ",
     "u_x_z": "u_x,CG(z) vs tan θ (z − z_c), central interval",
+    "u_x_corrected": "u_x(x) as u_x, near-wall corrected (domain walls, linear fit)",
+    "v_x_corrected": "v_x(x) as v_x, near-wall corrected (domain walls, linear fit)",
+    "u_x_averaged": "u_x(x) in averaged coordinates (kernel across y, z between the walls; linear fit)",
+    "v_x_averaged": "v_x(x) in averaged coordinates (kernel across y, z between the walls; linear fit)",
+    "tr_eps_lagrangian": "det F − 1 (Lagrangian, F = ∂x/∂X) vs ΔV/V0: like with like",
+    "eps_xx_lagrangian": "ε_xx (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
+    "eps_yy_lagrangian": "ε_yy (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
+    "eps_zz_lagrangian": "ε_zz (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
+    "tr_eps_rate_displacement": "tr ε̇ from displacement velocities (2 dumps) vs the walls' over the same window",
+    "S_displacement": "S from displacement velocities (2 dumps) vs the walls' power over the same window",
+    "v_x_displacement": "v_x(x) averaged coordinates, displacement velocities, vs the walls' window speeds",
 }
+#: rows that measure a thesis quantity another way: shown against that quantity's thesis
+#: number, not counted in the verdict totals (the quantity's own row is)
+VARIANT_OF = {"u_x_corrected": "u_x", "v_x_corrected": "v_x", "u_x_averaged": "u_x",
+              "v_x_averaged": "v_x", "tr_eps_lagrangian": "tr_eps",
+              "eps_xx_lagrangian": "eps_xx", "eps_yy_lagrangian": "eps_yy",
+              "eps_zz_lagrangian": "eps_zz", "tr_eps_rate_displacement": "tr_eps_rate",
+              "S_displacement": "S", "v_x_displacement": "v_x"}

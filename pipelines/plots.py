@@ -211,6 +211,16 @@ def profile_plot(path, items, coord):
         inside = (c > p["lo"] - 1e-12) & (c < p["hi"] + 1e-12)
         ax.plot(c[inside], p["ana"][inside], "-", color="C0", label=f"{name}, ana")
         ax.plot(c, p["cg"], "o", ms=3, color="C3", label=f"{name}, CG")
+        for vname, col in (("corrected", "C2"), ("averaged", "C4"), ("displacement", "C5")):
+            v = (p.get("variants") or {}).get(vname)
+            if v is None:
+                continue
+            vc, vy = v["coord"], np.asarray(v["cg"], float)
+            ax.plot(vc, vy, "-", lw=1, color=col, label=f"{name}, CG {vname}")
+            if v.get("stderr") is not None:
+                se = np.asarray(v["stderr"], float)
+                ax.fill_between(vc, vy - 2 * se, vy + 2 * se, color=col, alpha=0.2, lw=0,
+                                label=f"±2 stderr ({vname}" + (", per voxel)" if vname == "corrected" else ")"))
         for v, mk in zip(p["interval"], ("o", "s")):
             ax.plot([v], [np.interp(v, c[inside], p["ana"][inside])], mk, mfc="none", mec="b", ms=9)
         ax.axvline(p["lo"], color="0.5", ls="--", lw=0.8)
@@ -226,6 +236,12 @@ def profile_plot(path, items, coord):
         c = p[coord]
         inside = (c > p["lo"]) & (c < p["hi"])
         ax.plot(c[inside], p["err"][inside], "o-", ms=3, lw=0.8, label=f"ε_rel({name})")
+        for vname in ("corrected", "averaged", "displacement"):
+            v = (p.get("variants") or {}).get(vname)
+            if v is not None:
+                vc = v["coord"]
+                ins = (vc > p["lo"]) & (vc < p["hi"])
+                ax.plot(vc[ins], np.asarray(v["err"])[ins], "-", lw=0.8, label=f"ε_rel({name}, {vname})")
     ax.axhspan(-0.05, 0.05, color="0.9", zorder=0)
     p = items[0][2]
     for v in p["interval"]:

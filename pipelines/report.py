@@ -11,17 +11,20 @@ import numpy as np
 from cg.vtk import atomic_path
 
 from . import simparams
-from .config import QUANTITY_LABELS, REGION_FRAC, TABLE1_GRADES
+from .config import QUANTITY_LABELS, REGION_FRAC, TABLE1_GRADES, VARIANT_OF
 from .jsonio import clean as _clean, jdefault as _jdefault
 
 # metric keys reported per kind, in order (headline first); all have mean_abs ± std_abs
 ROWS = {
     "iso": ["rho", "P", "tr_eps", "tr_eps_rate", "S", "u_x", "v_x", "boundary_distance_r",
+            "tr_eps_lagrangian", "u_x_corrected", "u_x_averaged", "v_x_corrected", "v_x_averaged",
+            "tr_eps_rate_displacement", "S_displacement", "v_x_displacement",
             "tr_eps_eulerian", "tr_eps_rate_a42", "sigma_xx", "sigma_yy", "sigma_zz"],
     "gravity": ["P_z", "P_t", "u_z_top", "sigma_zz_z"],
     # (triax tr ε crosses zero, so its relative error is meaningless: metrics.json only;
     #  shear S: the wall power is tiny and S_CG is noise, metrics.json only)
-    "triax": ["eps_xx", "eps_yy", "eps_zz", "eps_xx_eulerian", "eps_yy_eulerian",
+    "triax": ["eps_xx", "eps_yy", "eps_zz", "eps_xx_lagrangian", "eps_yy_lagrangian",
+              "eps_zz_lagrangian", "eps_xx_eulerian", "eps_yy_eulerian",
               "eps_zz_eulerian", "P", "sigma_xx", "sigma_yy", "sigma_zz"],
     "shear": ["eps_xz", "u_x_z"],
 }
@@ -53,10 +56,18 @@ def verdict(ours, thesis, ours_sd=None, thesis_sd=None):
     return "better" if ours < thesis else "worse"
 
 
+def thesis_entry(spec, key):
+    """The thesis' number for a metric: its own, or that of the quantity it is a variant of."""
+    return spec.thesis.get(key) or spec.thesis.get(VARIANT_OF.get(key))
+
+
 def count_verdicts(rows, key="verdict"):
-    """{"better": n, "within spread": n, "worse": n} over rows with a thesis number."""
+    """{"better": n, "within spread": n, "worse": n} over rows with a thesis number (variants
+    of a quantity, see config.VARIANT_OF, are not counted: the quantity's own row is)."""
     out = dict.fromkeys(VERDICTS, 0)
     for r in rows:
+        if r.get("quantity") in VARIANT_OF:
+            continue
         if r.get(key) in out:
             out[r[key]] += 1
     return out
@@ -68,7 +79,7 @@ def comparison(spec, metrics):
         if key not in metrics:
             continue
         ours, ours_sd = headline(metrics[key])
-        th = spec.thesis.get(key)
+        th = thesis_entry(spec, key)
         th_mean = th["mean_abs"] if th else None
         rows.append({"quantity": key, "label": QUANTITY_LABELS.get(key, key), "ours_mean": ours,
                      "ours_std": ours_sd, "n": metrics[key].get("n"),
@@ -250,6 +261,22 @@ def _details(spec, m, r):
                          f"{e['interval'][1]:.4f} m: error > 5 % within {e['boundary_distance']:.4f} m of the "
                          f"walls ({e['boundary_distance_r']:.2f} r̄; lo {e['boundary_distance_lo']:.4f} m, "
                          f"hi {e['boundary_distance_hi']:.4f} m). Thesis: 4.8 cm = 2.7 r̄.")
+            for v in ("corrected", "averaged"):
+                e = m.get(f"{k}_{v}")
+                if not e:
+                    continue
+                noise = ("" if e.get("within_noise") is None else
+                         f"; the error is within {e['noise_sigmas']:g} standard errors at "
+                         f"{100 * e['within_noise']:.0f} % of the interval's points (median "
+                         f"stderr {e['stderr_median']:.3g}"
+                         + (", per voxel: the band mean is less noisy)" if v == "corrected" else ")"))
+                L.append(f"  - {v}: mean error {100 * e['mean_abs']:.2f} % ± {100 * e['std_abs']:.2f} %, "
+                         f"error > 5 % within {e['boundary_distance_r']:.2f} r̄ of the walls{noise}.")
+        e = m.get("tr_eps_lagrangian")
+        if e and e.get("mean_abs") is not None:
+            L.append(f"- Lagrangian description (kernels at the reference positions): det F − 1 against "
+                     f"ΔV/V0 {100 * e['mean_abs']:.2f} % ± {100 * e['std_abs']:.2f} % (tr ε, Eulerian, "
+                     f"against the same: {100 * m['tr_eps']['mean_abs']:.2f} %).")
         for k, lab in (("sigma_offdiag_ratio", "σ_ij (i≠j) / mean |σ_ii|"),
                        ("eps_offdiag_ratio", "ε_ij (i≠j) / mean |ε_ii|")):
             if m.get(k) is not None:

@@ -272,7 +272,7 @@ def iter_run_frames(rundir: Path, steps, engine="liggghts", wall_log=None, conta
                                    wall_log=wall_log)
     parts, cont, walls, _ = _globs(rundir)
     if not contacts:
-        return io.iter_frames(parts, dt=dt, steps=steps)
+        return io.iter_frames(parts, dt=dt, steps=steps, wall_log=wall_log)
     return io.iter_frames(parts, cont, walls, dt=dt, steps=steps, wall_log=wall_log)
 
 
@@ -411,6 +411,14 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
             raise PipelineError(f"{shear_txt} is missing (rotation angle log of in.shear)")
         ctx.shear_log = io.read_wall_log(shear_txt)
     ctx.first_particles = _particles(first)
+    if spec.kind in ("iso", "triax"):
+        engine_ = setup.get("engine", "liggghts")
+        ctx.read_frames = lambda steps: iter_run_frames(rundir, steps, engine_, wl, contacts=False,
+                                                        dt=params["dt"])
+        ctx.kernel, ctx.reference = setup["kernel"], first
+        if spec.kind == "iso":
+            ctx.read_frames_contacts = lambda steps: iter_run_frames(rundir, steps, engine_, wl,
+                                                                     dt=params["dt"])
     engine = setup.get("engine", "liggghts")
     last = next(iter_run_frames(rundir, [setup["steps"][-1]], engine, contacts=False,
                                 dt=params["dt"]))

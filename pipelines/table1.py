@@ -17,8 +17,8 @@ from pathlib import Path
 
 from cg.vtk import atomic_path
 
-from .config import QUANTITY_LABELS, TESTS
-from .report import ROWS, VERDICTS, _pm, count_verdicts, headline, verdict
+from .config import QUANTITY_LABELS, TESTS, VARIANT_OF
+from .report import ROWS, VERDICTS, _pm, count_verdicts, headline, thesis_entry, verdict
 from .run import ENGINES, ROOT, result_dir
 
 START, END = "<!-- table1:start -->", "<!-- table1:end -->"
@@ -54,7 +54,7 @@ def collect(results: Path, size="full"):
             missing.append(name)
             continue
         for key in ROWS[spec.kind]:
-            th = spec.thesis.get(key)
+            th = thesis_entry(spec, key)
             vals = {e: headline(d.get("metrics", {}).get(key)) for e, d in data.items()}
             if all(v[0] is None for v in vals.values()) and th is None:
                 continue
@@ -105,7 +105,10 @@ def render(rows, missing, size, runs=(), heading=True):
     for r in rows:
         L.append(f"| {r['column']} | `{r['quantity']}` | {r['label']} | {_cell(r, 'liggghts')} | "
                  f"{_cell(r, 'yade')} | {_cell(r, 'thesis')} | {r['verdict']} |")
-    L += ["", "LIGGGHTS against the thesis: " + ", ".join(f"{n[v]} {v}" for v in VERDICTS) + "."]
+    L += ["", "LIGGGHTS against the thesis: " + ", ".join(f"{n[v]} {v}" for v in VERDICTS) + "."
+          + (" Rows that measure a quantity another way (near-wall corrected, averaged "
+             "coordinates, Lagrangian description) stand beside the thesis' number of that "
+             "quantity and are not counted." if any(r["quantity"] in VARIANT_OF for r in rows) else "")]
     if missing:
         L += ["", "Not run yet: " + ", ".join(f"`{m}`" for m in missing) + "."]
     L += ["", stamp(list(runs))]

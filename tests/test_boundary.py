@@ -9,62 +9,10 @@ from cg.blocks import coarse_grain_blocks
 from cg.domain import Domain
 from cg.fields import SUM_FIELDS, coarse_grain
 from cg.kernel import Gaussian, Heaviside, Lucy
+from cg.validation import near_wall_errors, walled_lattice  # noqa: F401  (other tests import them here)
 from cg.vtk import read_npz, read_vti, write_npz, write_vti
 
 from test_fields import divergence
-
-
-def walled_lattice(n=12, d=1.0, A=np.diag([-0.02, -0.03, -0.01]), Adot=None, jitter=0.05, seed=0):
-    """A jittered simple cubic lattice filling the walled box [0, n d]³ (cell centres jittered
-    by ±jitter·d), deformed affinely: X = (I + A) X₀, V = Ȧ X₀ (Ȧ = A unless given); the
-    walls follow, and their planes are the frame's wall-log row."""
-    rng = np.random.default_rng(seed)
-    g = (np.arange(n) + 0.5) * d
-    X0 = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    X0 = X0 + rng.uniform(-jitter, jitter, X0.shape) * d
-    A = np.asarray(A, float)
-    Adot = A if Adot is None else Adot
-    X = X0 @ (np.eye(3) + A).T
-    hi = (np.eye(3) + A) @ np.full(3, n * d)
-    walls = {"time": 0.0, "step": 0.0}
-    for a, ax in enumerate("xyz"):
-        walls[f"{ax}lo_{ax}"], walls[f"{ax}hi_{ax}"] = 0.0, float(hi[a])
-    r = np.full(len(X), 0.5 * d)
-    fr = cg.Frame(positions=X, velocities=X0 @ Adot.T, radii=r, masses=np.ones(len(X)), walls=walls)
-    ref = cg.Frame(positions=X0, velocities=np.zeros_like(X0), radii=r, masses=np.ones(len(X)))
-    return fr, ref, hi
-
-
-def near_wall_errors(boundary, n=12, seed=0):
-    """Errors on the walled lattice with R = 1.5 d, L = R/2, a box grid over the walls:
-    density in voxels within one diameter of a wall (relative to the bulk value M/V),
-    displacement there (relative to max |u|), F in every voxel of the domain (relative to
-    max |F|)."""
-    d = 1.0
-    A = np.diag([-0.02, -0.03, -0.01])
-    fr, ref, hi = walled_lattice(n=n, d=d, A=A, seed=seed)
-    k = Gaussian(1.5 * d)
-    grid = cg.Grid.box(np.stack([np.zeros(3), hi], 1), k.width / 2)
-    f = coarse_grain(fr, grid, k, reference=ref, fields=["density", "displacement", "velocity",
-                                                          "deformation_gradient"],
-                     domain="walls", boundary=boundary)
-    inside = f["mask"].astype(bool)
-    P = grid.points()
-    dist = np.minimum(P, hi - P).min(axis=-1)
-    near = inside & (dist < d)
-    Fx = A @ np.linalg.inv(np.eye(3) + A)                       # U = A (I + A)⁻¹ X exactly
-    ux = P @ Fx.T
-    umax = np.abs(ux[inside]).max()
-    rho0 = fr.n_particles / np.prod(hi)
-    bulk = inside & (dist > 3 * k.width)
-    return {
-        "density_near": np.abs(f["density"][near] / rho0 - 1).max(),
-        "density_bulk": np.abs(f["density"][bulk] / rho0 - 1).max(),
-        "displacement_near": np.abs(f["displacement"][near] - ux[near]).max() / umax,
-        "velocity_near": np.abs(f["velocity"][near] - ux[near]).max() / umax,    # V = A X₀ = U
-        "F_domain": np.abs(f["deformation_gradient"][inside] - Fx).max() / np.abs(Fx).max(),
-        "near_voxels": int(near.sum()),
-    }
 
 
 def test_near_wall_targets():
@@ -547,3 +495,13 @@ def test_extra_loop_channels_are_the_literal_sums(kernel):
     for got, ref in ((C[..., 4], psi.sum(1)), (C[..., 5], (psi * psi).sum(1)),
                      (C[..., 2], (psi * wt[:, 0] ** 2).sum(1))):
         assert np.abs(got.reshape(-1)[sel] - ref).max() < tol * np.abs(ref).max()
+
+
+def test_readme_nearwall_table_is_what_the_code_writes():
+    """README's near-wall accuracy table is the output of `python -m cg.validation`."""
+    from pathlib import Path
+
+    from cg.validation import accuracy_block, read_block
+
+    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    assert read_block(readme, "nearwall-accuracy") == accuracy_block()

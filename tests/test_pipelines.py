@@ -272,6 +272,24 @@ def test_iso_smoke(work):
         assert mm[key]["n"] >= 5, key
         assert mm[key]["mean_abs"] < b, (key, mm[key]["mean_abs"])
     assert mm["P"]["max_abs"] < 0.10 and mm["rho"]["max_abs"] < 0.10
+    # near-wall and like-with-like extras (measured: det F − 1 vs ΔV/V0 5.4 %, u_x 43 % plain,
+    # 38 % corrected slab, 25 % averaged coordinates with the linear fit, all within 2 stderr;
+    # v_x averaged 159 %)
+    assert mm["tr_eps_lagrangian"]["n"] >= 5 and mm["tr_eps_lagrangian"]["mean_abs"] < 0.08
+    assert mm["u_x_averaged"]["mean_abs"] < 0.35 and mm["u_x_corrected"]["mean_abs"] < 0.55
+    assert mm["v_x_averaged"]["mean_abs"] < 2.2
+    for key in ("u_x_corrected", "u_x_averaged", "v_x_corrected", "v_x_averaged"):
+        assert 0.0 <= mm[key]["within_noise"] <= 1.0 and mm[key]["stderr_median"] > 0, key
+    bd = mm["boundary_distance_r"]
+    assert "averaged coordinates" in bd["from"] and bd["value"] == mm["u_x_averaged"]["boundary_distance_r"]
+    assert bd["plain_value"] == mm["u_x"]["boundary_distance_r"]
+    assert {"u_x_averaged", "tr_eps_lagrangian"} <= {c["quantity"] for c in m["comparison"]}
+    # rates from displacement velocities over two dump intervals (measured: tr ε̇ 13 %, S 15 %,
+    # v_x 165 %, against 47 %, 45 %, 334 % from the dumped velocities)
+    for key, b in (("tr_eps_rate", 0.2), ("S", 0.23), ("v_x", 2.5)):
+        e = mm[f"{key}_displacement"]
+        assert e["n"] >= 5 and e["mean_abs"] < b and e["mean_abs"] < 0.6 * mm[key]["mean_abs"], key
+    assert mm["tr_eps_rate_displacement"]["window_s"] == pytest.approx(2 * 160 * 5e-5)
     assert mm["tr_eps"]["bias"] < 0 and mm["tr_eps_eulerian"]["bias"] < 0   # CG compresses less
     assert m["run"]["sim_params"]["dt"] == 5e-5 and m["run"]["sim_params"]["restitution"] == 0.5
     assert m["run"]["code"]["commit"] is None or len(m["run"]["code"]["commit"]) == 40
@@ -360,6 +378,10 @@ def test_triax_smoke(work):
     assert mm["eps_xx"]["mean_abs"] < 0.17
     assert mm["P"]["mean_abs"] < 0.09
     assert mm["eps_zz"]["bias"] > 0          # engineering strain smaller in magnitude than CG's
+    # Lagrangian ε_ii against the same (L − L0)/L0 (measured: 7.6 %, 5.8 %, 7.9 %)
+    for c in "xyz":
+        assert mm[f"eps_{c}{c}_lagrangian"]["n"] >= 20
+        assert mm[f"eps_{c}{c}_lagrangian"]["mean_abs"] < 0.12, c
 
 
 @needs_liggghts

@@ -141,3 +141,19 @@ def test_simparams_missing_file_names_it(tmp_path):
     from pipelines.run import PipelineError, run_params
     with pytest.raises(PipelineError, match="sim_params.txt"):
         run_params(tmp_path)
+
+
+def test_variant_rows_stand_beside_the_thesis_number_uncounted(tmp_path):
+    """u_x in averaged coordinates and det F − 1 (Lagrangian) are shown against the thesis'
+    u_x and tr ε, with a verdict, but the totals count each thesis quantity once."""
+    _metrics(result_dir(tmp_path, "iso", "full", "liggghts"),
+             {"tr_eps": {"mean_abs": 0.20, "std_abs": 0.01},
+              "tr_eps_lagrangian": {"mean_abs": 0.005, "std_abs": 0.001},
+              "u_x": {"mean_abs": 0.50, "std_abs": 0.01},
+              "u_x_averaged": {"mean_abs": 0.001, "std_abs": 0.0001}})
+    text = table1.write(tmp_path, "full").read_text()
+    rows = {line.split("|")[2].strip(): line for line in text.splitlines() if line.startswith("| Iso")}
+    assert "better" in rows["`tr_eps_lagrangian`"] and "worse" in rows["`tr_eps`"]
+    assert "3.6 %" in rows["`tr_eps_lagrangian`"]                 # the thesis' tr ε beside it
+    assert "within spread" in rows["`u_x_averaged`"]             # thesis 2.5 % ± 3.0 %
+    assert "0 better, 0 within spread, 2 worse" in text and "not counted" in text

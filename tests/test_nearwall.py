@@ -1,0 +1,56 @@
+"""pipelines.nearwall on an affinely compressed, walled lattice: exact answers known."""
+import numpy as np
+import pytest
+
+import cg
+from cg.kernel import Gaussian
+from pipelines import nearwall
+
+from test_boundary import walled_lattice
+
+A = np.diag([-0.03, -0.02, -0.01])
+
+
+def _setup(n=12):
+    fr, ref, hi = walled_lattice(n=n, A=A, jitter=0.05)
+    k = Gaussian(1.5)
+    c0 = np.full(3, n / 2)
+    grid = cg.Grid.slab(c0, 0.75, n=24, thickness=3)        # reference-configuration slab
+    return fr, ref, hi, k, grid
+
+
+def test_profile_variants_of_affine_displacement():
+    fr, ref, hi, k, grid = _setup()
+    c, L = 0.5 * hi, hi
+    var = nearwall.profile_variants(fr, ref, k, grid, "displacement", 0, 0, c, L, 0.2)
+    assert set(var) == set(nearwall.VARIANTS)
+    ana = lambda x: A[0, 0] / (1 + A[0, 0]) * x                    # noqa: E731  u = A X0, X0 = x/(1+A)
+    st, plot = nearwall.variant_errors(var, ana, 0.0, hi[0], 0.91 * k.width, "max", 0.05,
+                                       0.5, t=1.0)
+    # the linear fit is exact for affine motion up to the walls: no boundary distance at all
+    inside = (var["corrected"]["coord"] > 0) & (var["corrected"]["coord"] < hi[0])
+    corr = var["corrected"]["cg"][inside]
+    assert np.abs(corr - ana(var["corrected"]["coord"][inside])).max() < 1e-12
+    assert st["corrected"]["boundary_distance"] == 0.0 and st["corrected"]["mean_abs"] < 1e-12
+    # the plain band profile is biased near the walls (the kernel's cut)
+    assert st["plain"]["boundary_distance"] > 0.5
+    # averaged coordinates with the linear fit of cg.averaged: exact up to the walls too
+    x = var["averaged"]["coord"]
+    inside = (x > 0) & (x < hi[0])
+    assert np.abs(var["averaged"]["cg"][inside] - ana(x[inside])).max() < 1e-12
+    assert np.all(np.isfinite(var["averaged"]["stderr"][inside]))
+    assert st["averaged"]["boundary_distance"] == 0.0
+    assert 0 <= st["averaged"]["within_noise"] <= 1 and st["plain"].get("within_noise") is None
+    assert plot["averaged"]["ana"].shape == x.shape
+
+
+def test_lagrangian_series_of_affine_compression():
+    fr, ref, hi, k, grid = _setup()
+    frames = [ref, fr]
+    steps, times, F, E = nearwall.lagrangian_series(frames, ref, k, grid, np.full(3, 6.0),
+                                                    np.full(3, 12.0), 0.4)
+    assert np.abs(F[0] - np.eye(3)).max() < 1e-12
+    assert np.abs(F[1] - (np.eye(3) + A)).max() < 1e-3
+    assert np.abs(E[1] - A).max() < 1e-3
+    dV = np.linalg.det(F[1]) - 1
+    assert dV == pytest.approx(np.linalg.det(np.eye(3) + A) - 1, rel=2e-2)
