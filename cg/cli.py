@@ -485,6 +485,8 @@ def field_options(a, first, kernel, fields, have_reference):
             opts["extent"] = "walls"
     if a.description != "eulerian":
         opts["description"] = a.description
+    if a.velocity != "instantaneous":
+        opts["velocity"] = a.velocity
     return opts or None
 
 
@@ -740,6 +742,10 @@ def make_parser():
                    choices=["eulerian", "lagrangian"],
                    help="eulerian (default: kernels at the current positions) or lagrangian "
                    "(kernels at the reference positions; F = dx/dX, strain = sym(du/dX))")
+    f.add_argument("--velocity", default="instantaneous", type=str.lower,
+                   choices=["instantaneous", "displacement"],
+                   help="particle velocities: the dumped ones (default) or displacement over the "
+                   "neighbouring dumps, (X(t+) - X(t-))/(t+ - t-): their average over that window")
     f.add_argument("--average", action="store_true",
                    help="also write the time average over the frames (basename_mean.vti/.npz)")
     f.add_argument("--basename", default="cg", type=_type(_basename))

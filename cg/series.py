@@ -92,6 +92,15 @@ def kernel_from_dict(d):
 
 
 _REFERENCE_CACHE: dict = {}
+_STEPS_CACHE: dict = {}
+
+
+def _spec_steps(spec):
+    key = (spec.engine, spec.particles)
+    if key not in _STEPS_CACHE:
+        _STEPS_CACHE.clear()
+        _STEPS_CACHE[key] = list_spec_steps(spec)
+    return _STEPS_CACHE[key]
 
 
 def _reference(spec: SeriesSpec):
@@ -122,6 +131,15 @@ def compute_frame(spec: SeriesSpec, step: int, frame=None):
     kernel = kernel_from_dict(spec.kernel)
     ref = _reference(spec)
     opts = dict(spec.options or {})
+    vwin = None
+    if opts.pop("velocity", None) == "displacement":
+        from .velocity import displacement_velocities, neighbours, with_velocities
+
+        before, after = neighbours(_spec_steps(spec), frame.step)
+        fb, fa = (next(iter_spec_frames(spec, [s], contacts=False)) if s != frame.step else frame
+                  for s in (before, after))
+        frame = with_velocities(frame, displacement_velocities(frame, fb, fa))
+        vwin = [float(fb.time), float(fa.time)]
     moving = opts.pop("extent", None) == "walls"
     if moving:
         grid = walls_extent(grid, frame, opts.get("coordinates"))
@@ -132,6 +150,9 @@ def compute_frame(spec: SeriesSpec, step: int, frame=None):
         f = coarse_grain(frame, grid, kernel, reference=ref, fields=spec.fields, **opts)
     if spec.options:
         f.meta["options"] = spec.options
+    if vwin is not None:
+        f.meta["velocity"] = "displacement"
+        f.meta["velocity_window"] = vwin
     if moving:       # this frame's grid is the series grid with the walls' extent
         f.meta["series_grid"] = dict(spec.grid)
     return frame, f

@@ -238,3 +238,26 @@ def test_option_errors_are_one_line(tmp_path, capsys, args, msg):
     err = capsys.readouterr().err
     assert msg in err and err.count("error") == 1 and "Traceback" not in err
     assert not (tmp_path / "o").exists() or not list((tmp_path / "o").glob("*.vti"))
+
+
+def test_displacement_velocity(tmp_path):
+    """--velocity displacement: v from (X(t+) − X(t−))/(t+ − t−) of the neighbouring dumps
+    (here the two frames: a one-sided difference for both), recorded in the metadata."""
+    from cg import io
+
+    assert run_fields(tmp_path, "--velocity", "displacement", "--fields", "density,velocity",
+                      "--grid", "box", "--pad", "3R") == 0
+    f0, f1 = io.iter_frames(str(DATA / "part.*.dump"), dt=5e-5)
+    grid, f, meta = read_npz(tmp_path / "cg_00000.npz")
+    assert meta["velocity"] == "displacement" and meta["velocity_window"] == pytest.approx([0.6, 0.604])
+    assert meta["options"] == {"velocity": "displacement"}
+    # the mass-weighted mean of the field is the mean displacement velocity of the particles
+    V = (f1.positions - f0.positions[np.argsort(f0.ids)][np.searchsorted(np.sort(f0.ids), f1.ids)]) / 0.004
+    p = (f["density"][..., None] * np.nan_to_num(f["velocity"])).sum((0, 1, 2))
+    assert p / f["density"].sum() == pytest.approx((f1.masses[:, None] * V).sum(0) / f1.masses.sum(),
+                                                   rel=2e-3)
+    _, g1, m1 = read_npz(tmp_path / "cg_00001.npz")                          # the same window
+    p1 = (g1["density"][..., None] * np.nan_to_num(g1["velocity"])).sum((0, 1, 2))
+    assert m1["velocity_window"] == meta["velocity_window"]
+    assert p1 / g1["density"].sum() == pytest.approx(p / f["density"].sum(), rel=3e-3)
+    assert run_fields(tmp_path / "x", "--velocity", "window") == 2

@@ -1,0 +1,86 @@
+"""Rates from displacement velocities (issue 11): v, ε̇ and S coarse-grained from each
+particle's displacement over the neighbouring dumps, (X(t₊) − X(t₋))/(t₊ − t₋) (cg.velocity),
+against the walls' motion over the same window.
+
+The dumped velocity carries the packing's non-affine motion on ~10 ms scales; its average over
+the window [t₋, t₊] (two dump intervals, central difference) keeps the continuum rate.  Like with
+like, the references are the walls' window averages too: L̇_i = [L_i(t₊) − L_i(t₋)]/(t₊ − t₋),
+tr ε̇ = Σ_i L̇_i/L_i(t), v_c likewise, and the wall power averaged over the window.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from cg.fields import coarse_grain
+from cg.grid import Grid
+from cg.velocity import displacement_velocities, neighbours, with_velocities
+
+from . import metrics as M
+from . import references as ref
+from .nearwall import wall_bounds
+
+
+def _window_mean(t_log, y, t0, t1):
+    """Mean of the logged y(t) over [t0, t1] (trapezoid over the log rows)."""
+    m = (t_log >= t0 - 1e-12) & (t_log <= t1 + 1e-12)
+    if m.sum() < 2:
+        return np.interp(0.5 * (t0 + t1), t_log, y)
+    return np.trapezoid(y[m], t_log[m]) / (t_log[m][-1] - t_log[m][0])
+
+
+def window_references(wl, t, t_minus, t_plus):
+    """Wall references averaged over [t₋, t₊] at the frame times t (arrays)."""
+    tl = np.asarray(wl["time"], float)
+    L = ref.box_lengths(wl)
+    c = ref.box_center(wl)
+    S = ref.power_density(wl)
+
+    def at(a, tt):
+        return np.stack([np.interp(tt, tl, a[:, i]) for i in range(a.shape[1])], -1)
+
+    dt = (t_plus - t_minus)[:, None]
+    Ldot = (at(L, t_plus) - at(L, t_minus)) / dt
+    vc = (at(c, t_plus) - at(c, t_minus)) / dt
+    Lt = at(L, t)
+    return {"tr_eps_rate": (Ldot / Lt).sum(-1), "L_dot": Ldot, "v_c": vc, "L": Lt, "c": at(c, t),
+            "S": np.array([_window_mean(tl, S, a, b) for a, b in zip(t_minus, t_plus)])}
+
+
+def rate_series(read_frames, read_particles, steps, reference, kernel, grid, wl, frac,
+                profile_steps=(), all_steps=None):
+    """Central-region tr ε̇ and S of every frame with displacement velocities, and u-averaged
+    v_x(x) profiles (averaged coordinates, linear fit, stderr) at ``profile_steps``.
+
+    ``read_frames(steps)``: frames with contacts; ``read_particles(steps)``: particles only;
+    ``all_steps``: the series' steps, whose neighbours give the windows (default ``steps``).
+    Returns a dict of arrays (t, t_minus, t_plus, tr_eps_rate, S) and {step: profile}."""
+    steps = [int(s) for s in steps]
+    series = sorted(int(s) for s in (all_steps if all_steps is not None else steps))
+    need = sorted({n for st in steps for n in neighbours(series, st)})
+    pos = {int(fr.step): fr for fr in read_particles(need)}
+    j = grid.shape[1] // 2
+    x, z = grid.axis(0), grid.axis(2)
+    out = {k: [] for k in ("t", "t_minus", "t_plus", "tr_eps_rate", "S")}
+    prof = {}
+    for fr in read_frames(steps):
+        b, a = neighbours(series, fr.step)
+        fb, fa = pos[b], pos[a]
+        fv = with_velocities(fr, displacement_velocities(fr, fb, fa))
+        rows = ref.rows_at_steps(wl, [fr.step])[0]
+        c, L = ref.box_center(wl)[rows], ref.box_lengths(wl)[rows]
+        mask = M.central_mask(x, z, c[[0, 2]], L[[0, 2]], frac)
+        f = coarse_grain(fv, grid, kernel, reference=reference, fields=["strain_rate", "power_density"])
+        out["t"].append(float(fr.time))
+        out["t_minus"].append(float(fb.time))
+        out["t_plus"].append(float(fa.time))
+        out["tr_eps_rate"].append(float(np.trace(M.region_mean(
+            np.asarray(f["strain_rate"][:, j, :], float), mask))))
+        out["S"].append(float(M.region_mean(np.asarray(f["power_density"][:, j, :], float), mask)))
+        if int(fr.step) in set(int(s) for s in profile_steps):
+            g = Grid.averaged(wall_bounds(fv), grid.spacing[0], "x")
+            fa_ = coarse_grain(fv, g, kernel, fields=["velocity"], coordinates="x", domain="walls",
+                               boundary="linear", stderr=True)
+            prof[int(fr.step)] = {"coord": g.axis(0), "cg": fa_["velocity"][:, 0, 0, 0],
+                                  "stderr": fa_["velocity_stderr"][:, 0, 0, 0],
+                                  "window": [float(fb.time), float(fa.time)]}
+    return {k: np.array(v) for k, v in out.items()}, prof
