@@ -239,7 +239,7 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     fit_u = lin and bool(want_set & {"displacement", "deformation_gradient", "strain"})
     afit = {}                      # averaged coordinates: the fit of cg.averaged instead
     if averaged and lin:
-        afit = {"mV": fit_v, "mU": fit_u}
+        afit = {c: on for c, on in (("mV", fit_v), ("mU", fit_u)) if on}
         fit_v = fit_u = False
     tb_corr = corr and "boundary_force" in want_set
     if tb_corr:               # t̃_b needs σ̃ᶜ and Σ m V⊗V φ (see _boundary_corrections)
