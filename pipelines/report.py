@@ -253,6 +253,22 @@ def render(spec, data):
 
 def _details(spec, m, r):
     L = ["## Details", ""]
+    q = m.get("quasi_static")
+    if q:
+        parts = []
+        if q.get("inertial_number_max") is not None:
+            parts.append(f"inertial number I = γ̇ d/√(P/ρ_s) up to {q['inertial_number_max']:.2g} "
+                         f"(median {q['inertial_number_median']:.2g}) over the window")
+        if q.get("kinetic_to_wall_work") is not None:
+            parts.append(f"largest kinetic energy of the dumps {q['ke_max_J']:.3g} J = "
+                         f"{100 * q['kinetic_to_wall_work']:.2g} % of the walls' work "
+                         f"({q['wall_work_J']:.4g} J)")
+        if q.get("kinetic_to_potential") is not None:
+            parts.append(f"kinetic energy at the end {q['ke_end_J']:.3g} J = "
+                         f"{100 * q['kinetic_to_potential']:.2g} % of the potential energy the "
+                         f"settling released ({q['potential_released_J']:.4g} J)")
+        if parts:
+            L.append("- How quasi-static: " + "; ".join(parts) + " (`quasi_static` in metrics.json).")
     if spec.kind == "iso":
         for k in ("u_x", "v_x"):
             if k in m:

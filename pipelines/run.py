@@ -460,6 +460,16 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
                 "v_rms_max_m_s": float(np.sqrt(2 * kmax / ctx.total_mass)),
                 "v_rms_mean_m_s": float(np.sqrt(2 * ke[1][m].mean() / ctx.total_mass)),
                 "window": w, "source": "LIGGGHTS thermo KinEng (screen.txt)"}
+    # how quasi-static the run is: from the dumped particles and the logs, either engine
+    from . import quasistatic
+
+    ke_t, ke_v, zc = quasistatic.kinetic_energy(
+        iter_run_frames(rundir, [int(v) for v in series.step], engine, contacts=False, dt=params["dt"]))
+    r0 = first.radii
+    rho_s = float(first.masses.sum() / np.sum(4.0 / 3.0 * np.pi * r0 ** 3))
+    metrics["quasi_static"] = quasistatic.measures(
+        spec.kind, wl, ke_t, ke_v, d, rho_s, info.get("window"), shear_log=ctx.shear_log,
+        total_mass=ctx.total_mass, gravity=params["gravity"], zc=zc)
     return report.write_outputs(spec, resdir, metrics, run_info, figs, other=other)
 
 

@@ -290,11 +290,16 @@ def test_iso_smoke(work):
         e = mm[f"{key}_displacement"]
         assert e["n"] >= 5 and e["mean_abs"] < b and e["mean_abs"] < 0.6 * mm[key]["mean_abs"], key
     assert mm["tr_eps_rate_displacement"]["window_s"] == pytest.approx(2 * 160 * 5e-5)
+    # how quasi-static (measured: I up to 2.0e-3, KE up to 0.84 % of the walls' 46.9 J)
+    q = mm["quasi_static"]
+    assert 5e-4 < q["inertial_number_max"] < 5e-3 and q["inertial_number_median"] <= q["inertial_number_max"]
+    assert 2e-3 < q["kinetic_to_wall_work"] < 0.03 and 30 < q["wall_work_J"] < 70
     assert mm["tr_eps"]["bias"] < 0 and mm["tr_eps_eulerian"]["bias"] < 0   # CG compresses less
     assert m["run"]["sim_params"]["dt"] == 5e-5 and m["run"]["sim_params"]["restitution"] == 0.5
     assert m["run"]["code"]["commit"] is None or len(m["run"]["code"]["commit"]) == 40
     report = (res / "report.md").read_text()
     assert "Table 1" in report and "8.5 %" in report     # thesis P beside ours
+    assert "How quasi-static: inertial number" in report
     assert "restitution 0.5, Poisson 0.3" in report and "dt = 5e-05 s" in report
     assert (res / "vtk" / "cg.pvd").is_file()
     assert len(list((res / "vtk").glob("cg_*.vti"))) == m["run"]["n_frames"] > 50
@@ -342,6 +347,10 @@ def test_gravity_smoke(work):
     # the small random packing keeps pressing the top wall (≈ 500 Pa): no probe, no u_z_top
     assert mm["P_z"]["top_in_contact"] and "u_z_top" not in mm
     assert mm["u_z_top_particles"]["u_particles"] < 0       # the packing settles
+    # measured: KE at the end 0.014 % of the potential energy the settling released (0.094 J)
+    q = mm["quasi_static"]
+    assert q["inertial_number"] is None and 0.05 < q["potential_released_J"] < 0.2
+    assert 0 < q["kinetic_to_potential"] < 2e-3
     assert m["run"]["sim_params"]["gravity"] == 9.81
     assert "g = 9.81 m/s² (the run's)" in (res / "report.md").read_text()
     assert (res / "figures" / "fig73-75_pressure_z.png").is_file()

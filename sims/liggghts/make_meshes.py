@@ -49,17 +49,18 @@ def write_stl(fname, tris, name):
         f.write(f"endsolid {name}\n")
 
 
-def plate(axis, pos, centre, S, ndiv, inward):
-    """Square plate in the plane x[axis] = pos, centred at centre (other two coordinates),
-    half-size S, ndiv x ndiv squares; inward = +1/-1 gives the normal direction along axis."""
+def plate(axis, pos, centre, S, ndiv, inward, offset=(0.0, 0.0)):
+    """Square plate in the plane x[axis] = pos, centred at centre (other two coordinates)
+    shifted in-plane by ``offset``, half-size S, ndiv x ndiv squares; inward = +1/-1 gives the
+    normal direction along axis."""
     o1, o2 = [i for i in range(3) if i != axis]
     h = 2.0 * S / ndiv
 
     def pt(i, j):
         p = [0.0, 0.0, 0.0]
         p[axis] = pos
-        p[o1] = centre[o1] - S + i * h
-        p[o2] = centre[o2] - S + j * h
+        p[o1] = centre[o1] + offset[0] - S + i * h
+        p[o2] = centre[o2] + offset[1] - S + j * h
         return p
 
     tris = []
@@ -86,6 +87,9 @@ def main():
                         "sample_random size distribution at packing fraction PHI, and exit")
     ap.add_argument("--plate-factor", type=float, default=1.3)
     ap.add_argument("--ndiv", type=int, default=4)
+    ap.add_argument("--offset", type=float, nargs=2, default=(0.0, 0.0), metavar=("A", "B"),
+                    help="shift every plate in its plane by (A, B) m along its two in-plane axes "
+                    "(keeps triangle edges and vertices off the lattice columns)")
     a = ap.parse_args()
     if a.loose_half_box:
         n, phi = a.loose_half_box
@@ -101,9 +105,9 @@ def main():
     os.makedirs(a.outdir, exist_ok=True)
     for ax in range(3):
         write_stl(os.path.join(a.outdir, f"wall_{'xyz'[ax]}lo.stl"),
-                  plate(ax, lo[ax], centre, S, a.ndiv, +1), NAMES[2 * ax])
+                  plate(ax, lo[ax], centre, S, a.ndiv, +1, a.offset), NAMES[2 * ax])
         write_stl(os.path.join(a.outdir, f"wall_{'xyz'[ax]}hi.stl"),
-                  plate(ax, hi[ax], centre, S, a.ndiv, -1), NAMES[2 * ax + 1])
+                  plate(ax, hi[ax], centre, S, a.ndiv, -1, a.offset), NAMES[2 * ax + 1])
     with open(os.path.join(a.outdir, "walls.in"), "w") as f:
         f.write("# written by make_meshes.py: initial wall planes (m), box centre, plate half-size\n")
         for nm, v in zip(NAMES, box):

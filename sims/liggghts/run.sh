@@ -21,6 +21,7 @@ SIMDIR="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 ROOT="$(cd "$SIMDIR/../.." && pwd)"
 TEST="${1:?usage: run.sh TEST [SIZE=small|full] [SAMPLE=random|cubic] [OUT=dir] [NP=n]}"; shift
 SIZE=small; SAMPLE=random; OUT=""; NP=1; TIMEOUT=86400; VARS=""
+MESH_ARGS="${MESH_ARGS:-}"   # extra make_meshes.py options (environment), e.g. "--ndiv 1 --offset 0.0123 0.0047"
 SAMPLES="${SAMPLES:-$ROOT/runs/samples}"
 for kv in "$@"; do
   case "$kv" in
@@ -59,7 +60,7 @@ make_sample() {   # make_sample random|cubic DIR
       [[ "$VARS" =~ -var\ NCUBE\ ([0-9]+) ]] && n="${BASH_REMATCH[1]}"
       L=$(awk -v n="$n" 'BEGIN{printf "%.6f", n*0.02}')
     fi
-    "$PY" "$SIMDIR/make_meshes.py" meshes --half-box "$L"
+    "$PY" "$SIMDIR/make_meshes.py" meshes --half-box "$L" $MESH_ARGS
     launch "in.sample_$kind" )
 }
 
@@ -82,6 +83,6 @@ case "$TEST" in
     # meshes at the sample's final wall planes
     # shellcheck disable=SC2046
     ( cd "$OUT" && "$PY" "$SIMDIR/make_meshes.py" meshes --box $(cat "$SAMPLEDIR/sample.walls") \
-      && launch "in.$TEST" ) ;;
+      $MESH_ARGS && launch "in.$TEST" ) ;;
   *) echo "run.sh: unknown test '$TEST'" >&2; exit 2 ;;
 esac
