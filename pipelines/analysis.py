@@ -273,17 +273,17 @@ def _iso(ctx, s):
                      "lo": lo, "hi": hi, "interval": st["interval"]}
     if ctx.read_frames is not None and prof:
         _iso_extras(ctx, s, R, m, prof, k_u, k_v, margin, t_from, t_to)
+        promote(m)
     if "u_x" in m:
-        # on the corrected profile: u_x(x) in averaged coordinates with the linear fit in the
-        # walls' domain (the slab's, corrected or not, are kept beside it)
-        src = m.get("u_x_averaged") or m["u_x"]
+        # on the row's profile: with the extras, u_x(x) in averaged coordinates with the linear
+        # fit in the walls' domain (the slab's, plain and corrected, are kept beside it)
+        src = m["u_x"]
         m["boundary_distance_r"] = {
             "value": src["boundary_distance_r"], "value_m": src["boundary_distance"],
-            "v_x_value": (m.get("v_x_averaged") or m.get("v_x", {})).get("boundary_distance_r"),
-            "plain_value": m["u_x"]["boundary_distance_r"],
+            "v_x_value": m.get("v_x", {}).get("boundary_distance_r"),
+            "plain_value": m.get("u_x_slab", m["u_x"])["boundary_distance_r"],
             "slab_corrected_value": m.get("u_x_corrected", {}).get("boundary_distance_r"),
-            "from": ("u_x(x), averaged coordinates (y, z), domain walls, boundary linear"
-                     if "u_x_averaged" in m else "u_x profile (slab)"),
+            "from": src.get("label", "u_x profile (slab)"),
             "threshold": PROFILE_THRESHOLD}
     info = {"phases": ph, "window": [t_from, t_to], "rate_window": [t_from, ph["t_first_stop"]],
             "t_end_frame": float(t[k_u]), "t_v_frame": float(t[k_v])}
@@ -291,6 +291,38 @@ def _iso(ctx, s):
             "window": (t_from, t_to), "rate_window": (t_from, ph["t_first_stop"]),
             "sigma": s.avg["sigma"], "eps": s.avg["eps"]}
     return m, info, plot
+
+
+#: (row, what the row becomes, where the thesis-style value goes, the row's label): Table 1 and
+#: the report take profiles in averaged coordinates and rates from displacement velocities
+#: (issue 11) when the extras are there, and keep the thesis-style values beside them
+PROMOTIONS = (
+    ("u_x", "u_x_averaged", "u_x_slab",
+     "u_x(x), averaged coordinates (kernel across y, z between the walls; linear fit), vs affine Eq. (11a)"),
+    ("v_x", "v_x_displacement", "v_x_slab",
+     "v_x(x), averaged coordinates, displacement velocities over 2 dumps, vs the walls' window speeds"),
+    ("tr_eps_rate", "tr_eps_rate_displacement", "tr_eps_rate_instantaneous",
+     "tr ε̇_CG from displacement velocities over 2 dumps vs the walls' over the same window"),
+    ("S", "S_displacement", "S_instantaneous",
+     "S_CG from displacement velocities over 2 dumps vs the walls' power over the same window"),
+    # the thesis' strain definitions against the Lagrangian description (issue 11 item 5)
+    ("tr_eps", "tr_eps_lagrangian", "tr_eps_as_thesis",
+     "det F − 1 (Lagrangian, F = ∂x/∂X) vs ΔV/V0 (Eq. 7): like with like"),
+    ("eps_xx", "eps_xx_lagrangian", "eps_xx_as_thesis",
+     "ε_xx (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like"),
+    ("eps_yy", "eps_yy_lagrangian", "eps_yy_as_thesis",
+     "ε_yy (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like"),
+    ("eps_zz", "eps_zz_lagrangian", "eps_zz_as_thesis",
+     "ε_zz (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like"),
+)
+
+
+def promote(m):
+    """Swap in the like-with-like values (see PROMOTIONS), in place."""
+    for row, new, old, label in PROMOTIONS:
+        if new in m and row in m:
+            m[old] = m[row]
+            m[row] = {**m.pop(new), "label": label, "promoted_from": new}
 
 
 def _iso_extras(ctx, s, R, m, prof, k_u, k_v, margin, t_from, t_to):
@@ -511,7 +543,9 @@ def _triax(ctx, s):
                                                 REGION_FRAC)
         for i, c in enumerate("xyz"):
             m[f"eps_{c}{c}_lagrangian"] = M.series_error(t, E[:, i, i], R["eps_ii"][:, i], t_from, t_to)
+        m["tr_eps_lagrangian"] = M.series_error(t, np.linalg.det(F) - 1.0, R["tr_eps"], t_from, t_to)
         s.avg["F_lagrangian"], s.avg["eps_lagrangian"] = F, E
+        promote(m)
     info = {"phases": ph, "window": [t_from, t_to]}
     plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx), "window": (t_from, t_to),
             "sigma": s.avg["sigma"], "eps": s.avg["eps"]}

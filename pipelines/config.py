@@ -143,6 +143,14 @@ QUANTITY_LABELS = {
     "eps_xx_lagrangian": "ε_xx (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
     "eps_yy_lagrangian": "ε_yy (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
     "eps_zz_lagrangian": "ε_zz (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
+    "tr_eps_as_thesis": "tr ε_CG (Eulerian) vs ΔV/V0, as the thesis compared them",
+    "eps_xx_as_thesis": "ε_xx,CG (Eulerian) vs (L−L0)/L0, as the thesis compared them",
+    "eps_yy_as_thesis": "ε_yy,CG (Eulerian) vs (L−L0)/L0, as the thesis compared them",
+    "eps_zz_as_thesis": "ε_zz,CG (Eulerian) vs (L−L0)/L0, as the thesis compared them",
+    "u_x_slab": "u_x,CG(x) on the slab (the thesis' profile) vs affine Eq. (11a)",
+    "v_x_slab": "v_x,CG(x) on the slab, dumped velocities (the thesis' profile) vs Eq. (12a)",
+    "tr_eps_rate_instantaneous": "tr ε̇_CG from the dumped velocities vs V̇/V from wall speeds",
+    "S_instantaneous": "S_CG from the dumped velocities vs wall power / V (A.4.3)",
     "tr_eps_rate_displacement": "tr ε̇ from displacement velocities (2 dumps) vs the walls' over the same window",
     "S_displacement": "S from displacement velocities (2 dumps) vs the walls' power over the same window",
     "v_x_displacement": "v_x(x) averaged coordinates, displacement velocities, vs the walls' window speeds",
@@ -153,4 +161,7 @@ VARIANT_OF = {"u_x_corrected": "u_x", "v_x_corrected": "v_x", "u_x_averaged": "u
               "v_x_averaged": "v_x", "tr_eps_lagrangian": "tr_eps",
               "eps_xx_lagrangian": "eps_xx", "eps_yy_lagrangian": "eps_yy",
               "eps_zz_lagrangian": "eps_zz", "tr_eps_rate_displacement": "tr_eps_rate",
-              "S_displacement": "S", "v_x_displacement": "v_x"}
+              "S_displacement": "S", "v_x_displacement": "v_x", "u_x_slab": "u_x",
+              "v_x_slab": "v_x", "tr_eps_rate_instantaneous": "tr_eps_rate",
+              "S_instantaneous": "S", "tr_eps_as_thesis": "tr_eps", "eps_xx_as_thesis": "eps_xx",
+              "eps_yy_as_thesis": "eps_yy", "eps_zz_as_thesis": "eps_zz"}

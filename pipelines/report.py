@@ -17,14 +17,16 @@ from .jsonio import clean as _clean, jdefault as _jdefault
 # metric keys reported per kind, in order (headline first); all have mean_abs ± std_abs
 ROWS = {
     "iso": ["rho", "P", "tr_eps", "tr_eps_rate", "S", "u_x", "v_x", "boundary_distance_r",
-            "tr_eps_lagrangian", "u_x_corrected", "u_x_averaged", "v_x_corrected", "v_x_averaged",
+            "tr_eps_lagrangian", "tr_eps_as_thesis", "tr_eps_rate_instantaneous", "S_instantaneous", "u_x_slab",
+            "u_x_corrected", "u_x_averaged", "v_x_slab", "v_x_corrected", "v_x_averaged",
             "tr_eps_rate_displacement", "S_displacement", "v_x_displacement",
             "tr_eps_eulerian", "tr_eps_rate_a42", "sigma_xx", "sigma_yy", "sigma_zz"],
     "gravity": ["P_z", "P_t", "u_z_top", "sigma_zz_z"],
     # (triax tr ε crosses zero, so its relative error is meaningless: metrics.json only;
     #  shear S: the wall power is tiny and S_CG is noise, metrics.json only)
     "triax": ["eps_xx", "eps_yy", "eps_zz", "eps_xx_lagrangian", "eps_yy_lagrangian",
-              "eps_zz_lagrangian", "eps_xx_eulerian", "eps_yy_eulerian",
+              "eps_zz_lagrangian", "eps_xx_as_thesis", "eps_yy_as_thesis", "eps_zz_as_thesis",
+              "eps_xx_eulerian", "eps_yy_eulerian",
               "eps_zz_eulerian", "P", "sigma_xx", "sigma_yy", "sigma_zz"],
     "shear": ["eps_xz", "u_x_z"],
 }
@@ -81,7 +83,8 @@ def comparison(spec, metrics):
         ours, ours_sd = headline(metrics[key])
         th = thesis_entry(spec, key)
         th_mean = th["mean_abs"] if th else None
-        rows.append({"quantity": key, "label": QUANTITY_LABELS.get(key, key), "ours_mean": ours,
+        rows.append({"quantity": key, "label": metrics[key].get("label") or QUANTITY_LABELS.get(key, key),
+                     "ours_mean": ours,
                      "ours_std": ours_sd, "n": metrics[key].get("n"),
                      "thesis_mean": th_mean, "thesis_std": th["std_abs"] if th else None,
                      "thesis_window": th["window"] if th else None,
@@ -273,14 +276,16 @@ def _details(spec, m, r):
         for k in ("u_x", "v_x"):
             if k in m:
                 e = m[k]
-                L.append(f"- `{k}` profile at t = {e['t']:.4g} s over {e['interval'][0]:.4f} < x < "
+                what = f" ({e['label']})" if e.get("label") else ""
+                L.append(f"- `{k}` profile{what} at t = {e['t']:.4g} s over {e['interval'][0]:.4f} < x < "
                          f"{e['interval'][1]:.4f} m: error > 5 % within {e['boundary_distance']:.4f} m of the "
                          f"walls ({e['boundary_distance_r']:.2f} r̄; lo {e['boundary_distance_lo']:.4f} m, "
                          f"hi {e['boundary_distance_hi']:.4f} m). Thesis: 4.8 cm = 2.7 r̄.")
-            for v in ("corrected", "averaged"):
-                e = m.get(f"{k}_{v}")
-                if not e:
+            for v in ("", "slab", "corrected", "averaged"):
+                e = m.get(f"{k}_{v}") if v else m.get(k)
+                if not e or (not v and e.get("within_noise") is None):
                     continue
+                v = v or "this row"
                 noise = ("" if e.get("within_noise") is None else
                          f"; the error is within {e['noise_sigmas']:g} standard errors at "
                          f"{100 * e['within_noise']:.0f} % of the interval's points (median "
@@ -290,9 +295,10 @@ def _details(spec, m, r):
                          f"error > 5 % within {e['boundary_distance_r']:.2f} r̄ of the walls{noise}.")
         e = m.get("tr_eps_lagrangian")
         if e and e.get("mean_abs") is not None:
+            eul = m.get("tr_eps_as_thesis") or m.get("tr_eps")
             L.append(f"- Lagrangian description (kernels at the reference positions): det F − 1 against "
                      f"ΔV/V0 {100 * e['mean_abs']:.2f} % ± {100 * e['std_abs']:.2f} % (tr ε, Eulerian, "
-                     f"against the same: {100 * m['tr_eps']['mean_abs']:.2f} %).")
+                     f"against the same: {100 * eul['mean_abs']:.2f} %).")
         for k, lab in (("sigma_offdiag_ratio", "σ_ij (i≠j) / mean |σ_ii|"),
                        ("eps_offdiag_ratio", "ε_ij (i≠j) / mean |ε_ii|")):
             if m.get(k) is not None:

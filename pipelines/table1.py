@@ -60,10 +60,15 @@ def collect(results: Path, size="full"):
                 continue
             if th is None and key not in EXTRA_ROWS:
                 continue            # keep the table to the thesis' quantities (and a few extras)
+            if key in VARIANT_OF and all(v[0] is None for v in vals.values()):
+                continue            # a variant this run does not have (or was promoted)
             th_mean, th_sd = (th["mean_abs"], th["std_abs"]) if th else (None, None)
             lig = vals.get("liggghts", (None, None))
+            lab = next((d.get("metrics", {}).get(key, {}).get("label") for d in data.values()
+                        if isinstance(d.get("metrics", {}).get(key), dict)
+                        and d["metrics"][key].get("label")), None)
             rows.append({"test": name, "column": spec.thesis_column, "quantity": key,
-                         "label": QUANTITY_LABELS.get(key, key),
+                         "label": lab or QUANTITY_LABELS.get(key, key),
                          **{f"{e}_mean": v[0] for e, v in vals.items()},
                          **{f"{e}_std": v[1] for e, v in vals.items()},
                          "thesis_mean": th_mean, "thesis_std": th_sd,

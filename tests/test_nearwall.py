@@ -54,3 +54,14 @@ def test_lagrangian_series_of_affine_compression():
     assert np.abs(E[1] - A).max() < 1e-3
     dV = np.linalg.det(F[1]) - 1
     assert dV == pytest.approx(np.linalg.det(np.eye(3) + A) - 1, rel=2e-2)
+
+
+def test_promote_swaps_in_the_like_with_like_rows():
+    from pipelines.analysis import promote
+
+    m = {"u_x": {"mean_abs": 0.1}, "u_x_averaged": {"mean_abs": 0.01}, "S": {"mean_abs": 0.2}}
+    promote(m)
+    assert m["u_x"]["mean_abs"] == 0.01 and m["u_x"]["promoted_from"] == "u_x_averaged"
+    assert "averaged coordinates" in m["u_x"]["label"] and "u_x_averaged" not in m
+    assert m["u_x_slab"] == {"mean_abs": 0.1}
+    assert m["S"] == {"mean_abs": 0.2} and "S_instantaneous" not in m     # nothing to swap in

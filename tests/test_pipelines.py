@@ -263,11 +263,13 @@ def test_iso_smoke(work):
     assert {c["quantity"] for c in m["comparison"]} >= {"rho", "P", "tr_eps", "u_x"}
     assert all(c["verdict"] in ("better", "worse", "within spread", "—") for c in m["comparison"])
     # bounds from the measured small-size run (300 spheres, R = 1.0 d; LIGGGHTS on 1 rank is
-    # deterministic) with a margin: rho 5.7 %, P 4.1 %, tr ε 4.8 % (Eulerian 8.8 %), tr ε̇ 47 %,
-    # S 45 %, u_x 43 %, v_x 334 %.  Without the 8 % gradient correction tr ε_Eulerian is 16 %.
+    # deterministic) with a margin: rho 5.7 %, P 4.1 %, tr ε 4.8 % (Eulerian 8.8 %); from the
+    # dumped velocities and on the slab (the thesis' way) tr ε̇ 47 %, S 45 %, u_x 43 %, v_x 334 %.
+    # Without the 8 % gradient correction tr ε_Eulerian is 16 %.
     mm = m["metrics"]
-    bounds = {"rho": 0.08, "P": 0.06, "tr_eps": 0.07, "tr_eps_eulerian": 0.12, "tr_eps_rate": 0.7,
-              "S": 0.65, "u_x": 0.6, "v_x": 4.7}
+    bounds = {"rho": 0.08, "P": 0.06, "tr_eps": 0.07, "tr_eps_eulerian": 0.12,
+              "tr_eps_rate_instantaneous": 0.7, "S_instantaneous": 0.65, "u_x_slab": 0.6,
+              "v_x_slab": 4.7}
     for key, b in bounds.items():
         assert mm[key]["n"] >= 5, key
         assert mm[key]["mean_abs"] < b, (key, mm[key]["mean_abs"])
@@ -275,21 +277,29 @@ def test_iso_smoke(work):
     # near-wall and like-with-like extras (measured: det F − 1 vs ΔV/V0 5.4 %, u_x 43 % plain,
     # 38 % corrected slab, 25 % averaged coordinates with the linear fit, all within 2 stderr;
     # v_x averaged 159 %)
-    assert mm["tr_eps_lagrangian"]["n"] >= 5 and mm["tr_eps_lagrangian"]["mean_abs"] < 0.08
-    assert mm["u_x_averaged"]["mean_abs"] < 0.35 and mm["u_x_corrected"]["mean_abs"] < 0.55
+    assert mm["tr_eps"]["promoted_from"] == "tr_eps_lagrangian"
+    assert mm["tr_eps"]["n"] >= 5 and mm["tr_eps"]["mean_abs"] < 0.08
+    assert mm["tr_eps_as_thesis"]["mean_abs"] < 0.07 and mm["tr_eps_as_thesis"]["bias"] < 0
+    # the rows take the like-with-like values, the thesis-style ones stay beside them
+    assert mm["u_x"]["promoted_from"] == "u_x_averaged" and mm["u_x"]["mean_abs"] < 0.35
+    assert mm["u_x_slab"]["mean_abs"] < 0.6 and mm["u_x_corrected"]["mean_abs"] < 0.55
     assert mm["v_x_averaged"]["mean_abs"] < 2.2
-    for key in ("u_x_corrected", "u_x_averaged", "v_x_corrected", "v_x_averaged"):
+    for key in ("u_x_corrected", "u_x", "v_x_corrected", "v_x_averaged", "v_x"):
         assert 0.0 <= mm[key]["within_noise"] <= 1.0 and mm[key]["stderr_median"] > 0, key
     bd = mm["boundary_distance_r"]
-    assert "averaged coordinates" in bd["from"] and bd["value"] == mm["u_x_averaged"]["boundary_distance_r"]
-    assert bd["plain_value"] == mm["u_x"]["boundary_distance_r"]
-    assert {"u_x_averaged", "tr_eps_lagrangian"} <= {c["quantity"] for c in m["comparison"]}
+    assert "averaged coordinates" in bd["from"] and bd["value"] == mm["u_x"]["boundary_distance_r"]
+    assert bd["plain_value"] == mm["u_x_slab"]["boundary_distance_r"]
+    comp = {c["quantity"]: c for c in m["comparison"]}
+    assert {"u_x_slab", "tr_eps_as_thesis", "tr_eps_rate_instantaneous"} <= set(comp)
+    assert "displacement velocities" in comp["tr_eps_rate"]["label"]
     # rates from displacement velocities over two dump intervals (measured: tr ε̇ 13 %, S 15 %,
-    # v_x 165 %, against 47 %, 45 %, 334 % from the dumped velocities)
-    for key, b in (("tr_eps_rate", 0.2), ("S", 0.23), ("v_x", 2.5)):
-        e = mm[f"{key}_displacement"]
-        assert e["n"] >= 5 and e["mean_abs"] < b and e["mean_abs"] < 0.6 * mm[key]["mean_abs"], key
-    assert mm["tr_eps_rate_displacement"]["window_s"] == pytest.approx(2 * 160 * 5e-5)
+    # v_x 165 %, against 47 %, 45 %, 334 % from the dumped velocities on the slab)
+    for key, old, b in (("tr_eps_rate", "tr_eps_rate_instantaneous", 0.2),
+                        ("S", "S_instantaneous", 0.23), ("v_x", "v_x_slab", 2.5)):
+        e = mm[key]
+        assert e["promoted_from"].endswith("_displacement"), key
+        assert e["n"] >= 5 and e["mean_abs"] < b and e["mean_abs"] < 0.6 * mm[old]["mean_abs"], key
+    assert mm["tr_eps_rate"]["window_s"] == pytest.approx(2 * 160 * 5e-5)
     # how quasi-static (measured: I up to 2.0e-3, KE up to 0.84 % of the walls' 46.9 J)
     q = mm["quasi_static"]
     assert 5e-4 < q["inertial_number_max"] < 5e-3 and q["inertial_number_median"] <= q["inertial_number_max"]
@@ -386,11 +396,13 @@ def test_triax_smoke(work):
     assert mm["eps_zz_eulerian"]["mean_abs"] < 0.02
     assert mm["eps_xx"]["mean_abs"] < 0.17
     assert mm["P"]["mean_abs"] < 0.09
-    assert mm["eps_zz"]["bias"] > 0          # engineering strain smaller in magnitude than CG's
-    # Lagrangian ε_ii against the same (L − L0)/L0 (measured: 7.6 %, 5.8 %, 7.9 %)
+    # the rows are the Lagrangian ε_ii against the same (L − L0)/L0 (measured: 7.6 %, 5.8 %,
+    # 7.9 %); the Eulerian CG strain against it, as the thesis did, stays beside them
     for c in "xyz":
-        assert mm[f"eps_{c}{c}_lagrangian"]["n"] >= 20
-        assert mm[f"eps_{c}{c}_lagrangian"]["mean_abs"] < 0.12, c
+        assert mm[f"eps_{c}{c}"]["promoted_from"] == f"eps_{c}{c}_lagrangian"
+        assert mm[f"eps_{c}{c}"]["n"] >= 20 and mm[f"eps_{c}{c}"]["mean_abs"] < 0.12, c
+    assert mm["eps_zz_as_thesis"]["mean_abs"] < 0.12 and mm["eps_xx_as_thesis"]["mean_abs"] < 0.17
+    assert mm["eps_zz_as_thesis"]["bias"] > 0   # engineering strain smaller in magnitude than CG's
 
 
 @needs_liggghts
