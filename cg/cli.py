@@ -27,7 +27,10 @@ log = logging.getLogger("cg")
 COMPONENTS = {"density": 1, "momentum": 3, "velocity": 3, "volume_fraction": 1, "displacement": 3,
               "contact_stress": 9, "kinetic_stress": 9, "stress": 9, "pressure": 1,
               "boundary_force": 3, "deformation_gradient": 9, "strain": 9,
-              "velocity_gradient": 9, "strain_rate": 9, "power_density": 1}
+              "velocity_gradient": 9, "strain_rate": 9, "power_density": 1,
+              "granular_temperature": 1, "deviatoric_stress": 1, "principal_stress": 3,
+              "principal_directions": 9, "volumetric_strain": 1, "deviatoric_strain": 1,
+              "fabric": 9, "coordination": 1}
 _CONTACT_FIELDS = ("contact_stress", "stress", "pressure", "power_density")
 
 

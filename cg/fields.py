@@ -31,7 +31,7 @@ import time as _time
 
 import numpy as np
 
-from . import _core, periodic
+from . import _core, derived as _derived, periodic
 from .domain import Domain
 from .frame import Frame
 from .grid import Grid
@@ -43,14 +43,21 @@ ALL_FIELDS = (
     "contact_stress", "kinetic_stress", "stress", "pressure", "boundary_force",
     "deformation_gradient", "strain", "velocity_gradient", "strain_rate", "power_density",
 )
+#: fields derived from those (cg.derived); computed only when asked for
+DERIVED_FIELDS = tuple(_derived.NEEDS)
 GROUPS = {
     "mass": ("density", "momentum", "velocity", "volume_fraction"),
     "deformation": ("displacement", "deformation_gradient", "strain"),
     "stresses": ("contact_stress", "kinetic_stress", "stress", "pressure", "boundary_force"),
     "rates": ("velocity_gradient", "strain_rate", "power_density"),
+    "invariants": ("deviatoric_stress", "principal_stress", "principal_directions",
+                   "volumetric_strain", "deviatoric_strain"),
+    "structure": ("fabric", "coordination", "granular_temperature"),
 }
-_NEEDS_REFERENCE = {"displacement", "deformation_gradient", "strain"}
-_NEEDS_GRADIENT = {"deformation_gradient", "strain", "velocity_gradient", "strain_rate", "power_density"}
+_NEEDS_REFERENCE = {"displacement", "deformation_gradient", "strain", "volumetric_strain",
+                    "deviatoric_strain"}
+_NEEDS_GRADIENT = {"deformation_gradient", "strain", "velocity_gradient", "strain_rate", "power_density",
+                   "volumetric_strain", "deviatoric_strain"}
 RHO_FLOOR = 1e-12
 # fields that are kernel sums (0 outside the domain); the others are ratios (NaN outside)
 SUM_FIELDS = {"density", "momentum", "volume_fraction", "contact_stress", "kinetic_stress",
@@ -87,10 +94,11 @@ def resolve_fields(fields, have_reference: bool, kernel: Kernel):
     if isinstance(fields, str):
         fields = [s.strip() for s in fields.split(",") if s.strip()]
     out = []
+    known = ALL_FIELDS + DERIVED_FIELDS
     for f in fields:
-        for g in ((f,) if f in ALL_FIELDS else GROUPS.get(f, (f,))):
-            if g not in ALL_FIELDS:
-                raise ValueError(f"unknown field {g!r}; known: {', '.join(ALL_FIELDS)} "
+        for g in ((f,) if f in known else GROUPS.get(f, (f,))):
+            if g not in known:
+                raise ValueError(f"unknown field {g!r}; known: {', '.join(known)} "
                                  f"or groups {', '.join(GROUPS)}")
             if g in _NEEDS_REFERENCE and not have_reference:
                 raise ValueError(f"field {g!r} needs a reference frame (displacement from X(0))")
@@ -161,7 +169,11 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     elif not isinstance(kernel, Kernel):
         kernel = Gaussian(float(kernel))
     want = resolve_fields(fields, reference is not None, kernel)
-    want_set = set(want)
+    dwant = [f for f in want if f in _derived.NEEDS]
+    need_fabric = bool(set(dwant) & set(_derived.CONTACT_FABRIC))
+    want_set = {f for f in want if f not in _derived.NEEDS}
+    for f in dwant:
+        want_set.update(_derived.NEEDS[f])
     kept, averaged = parse_coordinates(coordinates)
     description = _check_description(description)
     if description == "lagrangian":
@@ -234,7 +246,7 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     need_contacts = bool(want_set & {"contact_stress", "stress", "pressure", "power_density"})
     corr = boundary != "none"
     lin = boundary == "linear"
-    se = _stderr_wanted(want_set) if stderr else set()
+    se = _stderr_wanted(set(want)) if stderr else set()
     fit_v = lin and bool(want_set & {"velocity", "velocity_gradient", "strain_rate", "power_density"})
     fit_u = lin and bool(want_set & {"displacement", "deformation_gradient", "strain"})
     afit = {}                      # averaged coordinates: the fit of cg.averaged instead
@@ -366,6 +378,11 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     tm["derived"] = _time.perf_counter() - t0
 
     # ---- contact loop: pair branches and wall segments in one pass -------------------
+    fabric_sums = None
+    if need_fabric:
+        t0 = _time.perf_counter()
+        fabric_sums = _fabric_sums(frame, grid, ck, averaged, span if averaged else None)
+        tm["fabric"] = _time.perf_counter() - t0
     if need_contacts or "boundary_force" in want_set:
         t0 = _time.perf_counter()
         X = frame.positions
@@ -415,7 +432,7 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
             out["power_density"] = np.einsum("...ij,...ij->...", sigma, rate)
     tm["derived"] += _time.perf_counter() - t0
     if dom is None and not corr and not se:
-        return _finish(FieldSet(grid, out.meta, {f: out[f] for f in want}), description)
+        return _finish(FieldSet(grid, out.meta, _assemble(out, want, dwant, fabric_sums)), description)
 
     # ---- domain, boundary corrections, standard errors --------------------------------
     t0 = _time.perf_counter()
@@ -432,7 +449,7 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
                                   extra.get("M"), inside, meta))
     if afit:
         _apply_averaged_fit(out, extra, afit, want_set, se, extra.get("M"))
-    res = {f: out[f] for f in want}
+    res = _assemble(out, want, dwant, fabric_sums)
     res.update({k: extra[k] for k in sorted(extra) if k.endswith("_stderr")})
     if inside is not None:
         for name, arr in res.items():
@@ -442,6 +459,31 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
         meta["domain_voxels_inside"] = int(inside.sum())
     tm["domain"] = _time.perf_counter() - t0
     return _finish(FieldSet(grid, out.meta, res), description)
+
+
+def _assemble(out, want, dwant, fabric_sums):
+    """The fields asked for, in their order: the base ones and those derived from them."""
+    d = _derived.compute(dwant, out, fabric_sums) if dwant else {}
+    return {f: (d[f] if f in d else out[f]) for f in want}
+
+
+def _fabric_sums(frame, grid, kernel, averaged, span):
+    """(Σ ψ n⊗n, Σ ψ, Σ φ) over the pair contacts and particles (cg.derived)."""
+    X = frame.positions
+    lp = frame.branches()
+    p0 = X[frame.pair_i] - lp
+    pos = X
+    if averaged:
+        sel = _in_extent(p0 + 0.5 * lp, averaged, span)
+        p0, lp = p0[sel], lp[sel]
+        psel = _in_extent(X, averaged, span)
+        pos = _project(X[psel], averaged, grid)
+    w = _derived.fabric_weights(lp)
+    if averaged:
+        p0, lp = _project(p0, averaged, grid), _project(lp, averaged, None)
+    cs = _core.segment_sums(p0, lp, w, grid, kernel)
+    n = _core.point_sums(np.ascontiguousarray(pos), np.ones((len(pos), 1)), 0, grid, kernel)[..., 0]
+    return cs[..., :9].reshape(*grid.shape, 3, 3), cs[..., 9], n
 
 
 def _apply_averaged_fit(out, extra, afit, want_set, se, M):
@@ -473,7 +515,8 @@ def _finish(fs, description):
 COORDINATES = ("xyz", "xy", "xz", "yz", "x", "y", "z")
 DESCRIPTIONS = ("eulerian", "lagrangian")
 EULERIAN_ONLY = {"contact_stress", "kinetic_stress", "stress", "pressure", "boundary_force",
-                 "power_density"}
+                 "power_density", "granular_temperature", "deviatoric_stress", "principal_stress",
+                 "principal_directions", "fabric", "coordination"}
 
 
 def parse_coordinates(coordinates):

@@ -261,3 +261,18 @@ def test_displacement_velocity(tmp_path):
     assert m1["velocity_window"] == meta["velocity_window"]
     assert p1 / g1["density"].sum() == pytest.approx(p / f["density"].sum(), rel=3e-3)
     assert run_fields(tmp_path / "x", "--velocity", "window") == 2
+
+
+def test_derived_fields_through_the_cli(tmp_path):
+    assert run_fields(tmp_path, "--fields", "pressure,structure,invariants") == 0
+    grid, f, meta = read_vti(tmp_path / "cg_00001.vti")
+    for name, shape in (("fabric", (3, 3)), ("coordination", ()), ("granular_temperature", ()),
+                        ("principal_stress", (3,)), ("deviatoric_stress", ()),
+                        ("volumetric_strain", ())):
+        assert f[name].shape == grid.shape + shape, name
+    c = (25, 1, 25)
+    assert 3.5 < f["coordination"][c] < 7.0                   # a dense random packing
+    assert np.trace(f["fabric"][c]) == pytest.approx(1.0)
+    assert f["principal_stress"][c].max() < 0                 # compressed everywhere inside
+    assert f["principal_stress"][c].mean() == pytest.approx(-f["pressure"][c], rel=1e-9)
+    assert meta["fields"][:2] == ["pressure", "fabric"]
