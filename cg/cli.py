@@ -195,6 +195,23 @@ def _length_type(unit, allow_zero=False):
     return length
 
 
+def _box6(text):
+    vals = parse_domain(text)
+    if vals == "walls" or not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"expected 6 finite numbers xlo,xhi,ylo,yhi,zlo,zhi, got {text!r}")
+    return vals
+
+
+def _shape3(text):
+    try:
+        vals = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise ValueError(f"expected three positive integers nx,ny,nz, got {text!r}") from None
+    if len(vals) != 3 or min(vals) < 1:
+        raise ValueError(f"expected three positive integers nx,ny,nz, got {text!r}")
+    return vals
+
+
 def _coordinates(text):
     from .fields import parse_coordinates
 
@@ -536,7 +553,15 @@ def cmd_fields(a) -> int:
                            "--width in metres, or another --reference-step")
     width, width_txt = _length("--width", a.width, d, "d")
     kernel = make_kernel(a.kernel, width)
-    spacing, voxel_txt = _length("--voxel", a.voxel, kernel.width, "R")
+    if a.bounds is not None or a.shape is not None:
+        if a.bounds is None or a.shape is None:
+            raise CLIError(f"{'--bounds' if a.shape is None else '--shape'}: needs "
+                           f"{'--shape nx,ny,nz' if a.shape is None else '--bounds xlo,xhi,ylo,yhi,zlo,zhi'} "
+                           "too (an explicit grid)")
+        for opt, val in (("--grid", a.grid), ("--voxel", a.voxel), ("--center", a.center)):
+            if val is not None:
+                raise CLIError(f"{opt}: not with --bounds/--shape (they give the grid)")
+    spacing, voxel_txt = _length("--voxel", a.voxel or "0.5R", kernel.width, "R")
     pad, _ = _length("--pad", a.pad, kernel.width, "R", allow_zero=True)
     try:
         fields = resolve_fields(a.fields, reference is not None, kernel)
@@ -545,6 +570,18 @@ def cmd_fields(a) -> int:
     if not fields:
         raise CLIError("--fields: names no field")
     options = field_options(a, first, kernel, fields, reference is not None)
+    if a.bounds is not None:
+        a.grid = "explicit"
+        spacing = (np.array(a.bounds[1::2]) - np.array(a.bounds[0::2])) / np.array(a.shape)
+        voxel_txt = "x".join(f"{v:.6g}" for v in spacing)
+        if options and options.get("coordinates"):
+            from .fields import parse_coordinates
+
+            bad = [("xyz"[ax]) for ax in parse_coordinates(options["coordinates"])[1] if a.shape[ax] != 1]
+            if bad:
+                raise CLIError(f"--shape: with --coordinates {options['coordinates']} the averaged "
+                               f"axes ({', '.join(bad)}) have one cell (their extent is --bounds')")
+            options.pop("extent", None)           # the given bounds are the extent
     a.grid = a.grid or ("averaged" if options and options.get("coordinates") else "slab")
 
     # the sample: particles inside the walls (wall log) or the dump's box, a lone far one aside
@@ -560,6 +597,8 @@ def cmd_fields(a) -> int:
     if bounds is None:
         bounds = np.stack([a.center, a.center], axis=1)
     averaged = options is not None and options.get("coordinates")
+    if a.grid == "explicit":
+        averaged = None
     if averaged:
         # the averaged axes span the sample (the walls where known), the kept ones as --grid box
         ext = np.array(bounds, float)
@@ -570,7 +609,10 @@ def cmd_fields(a) -> int:
                 ext[ax] = box[ax]
         bounds = ext
     grid_kind = "box" if averaged else a.grid
-    shape_f = grid_shape(grid_kind, bounds, spacing, n=a.n, plane=a.plane, pad=pad)
+    if a.grid == "explicit":
+        shape_f = [float(v) for v in a.shape]
+    else:
+        shape_f = grid_shape(grid_kind, bounds, spacing, n=a.n, plane=a.plane, pad=pad)
     if averaged:
         from .fields import parse_coordinates
 
@@ -582,7 +624,12 @@ def cmd_fields(a) -> int:
     local_workers = a.workers if not a.scheduler else 1
     check_memory(a, grid_txt, n_voxels, fields, kernel, reference is not None, local_workers)
     _NOTE["grid"] = f"the {grid_txt} grid ({n_voxels:,.0f} voxels)"
-    if averaged:
+    if a.grid == "explicit":
+        from .grid import Grid
+
+        grid = Grid(a.bounds[0::2], spacing, a.shape)
+        _warn_outside(first, grid, "box", a.plane, kernel.cutoff)
+    elif averaged:
         from .grid import Grid
 
         grid = Grid.averaged(bounds, spacing, averaged, pad=pad)
@@ -621,7 +668,7 @@ def cmd_fields(a) -> int:
     log.info("cg fields: %d frames, %s kernel R = %.4g m (%s, d = %.4g m), cutoff %.4g m, "
              "%s grid %s, voxel %.4g m, %d fields%s -> %s", len(sel), kernel.name, kernel.width,
              width_txt, d, kernel.cutoff, grid_txt.split()[0], "x".join(map(str, grid.shape)),
-             spacing, len(fields), "" if not options else " (" + ", ".join(
+             float(np.min(spacing)), len(fields), "" if not options else " (" + ", ".join(
                  f"{k} {v}" for k, v in options.items()) + ")", out)
     stage = series.prepare()
     _NOTE["interrupt"] = (f"nothing in {out} was replaced; the frames done are kept in "
@@ -696,8 +743,12 @@ def make_parser():
     f.add_argument("--grid", choices=["slab", "box"],
                    help="slab (default): N x 3 x N in the xz-plane through the sample centre; "
                    "box: full 3-D")
-    f.add_argument("--voxel", default="0.5R", type=_type(_length_type("R")),
+    f.add_argument("--voxel", type=_type(_length_type("R")),
                    help="voxel edge L: e.g. 0.5R (default) or metres")
+    f.add_argument("--bounds", type=_type(_box6),
+                   help="explicit grid: its box xlo,xhi,ylo,yhi,zlo,zhi in metres (with --shape; "
+                   "instead of --grid/--voxel/--center); voxel centres at lo + (i + 1/2)(hi - lo)/n")
+    f.add_argument("--shape", type=_type(_shape3), help="explicit grid: voxels nx,ny,nz (with --bounds)")
     f.add_argument("--pad", default="0", type=_type(_length_type("R", allow_zero=True)),
                    help="box grid: margin around the particles, e.g. 3R (the cutoff: then the "
                    "grid holds all the mass) or metres")

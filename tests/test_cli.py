@@ -276,3 +276,29 @@ def test_derived_fields_through_the_cli(tmp_path):
     assert f["principal_stress"][c].max() < 0                 # compressed everywhere inside
     assert f["principal_stress"][c].mean() == pytest.approx(-f["pressure"][c], rel=1e-9)
     assert meta["fields"][:2] == ["pressure", "fabric"]
+
+
+def test_explicit_grid_bounds_and_shape(tmp_path, capsys):
+    """--bounds/--shape: MercuryCG-style explicit grids (voxel centres at lo + (i + ½) h)."""
+    assert run_fields(tmp_path / "e", "--bounds=-0.1,0.1,-0.02,0.02,-0.1,0.1", "--shape", "8,1,4",
+                      "--fields", "density") == 0
+    grid, f, meta = read_npz(tmp_path / "e" / "cg_00000.npz")
+    assert grid.shape == (8, 1, 4) and grid.origin == pytest.approx((-0.1, -0.02, -0.1))
+    assert grid.spacing == pytest.approx((0.025, 0.04, 0.05))
+    assert json.loads((tmp_path / "e" / "run.json").read_text())["grid_kind"] == "explicit"
+    # averaged coordinates on an explicit grid: its averaged axes are one cell
+    assert run_fields(tmp_path / "z", "--bounds=-0.1,0.1,-0.1,0.1,-0.15,0.15", "--shape", "1,1,12",
+                      "--coordinates", "z", "--fields", "density") == 0
+    grid, f, meta = read_npz(tmp_path / "z" / "cg_00000.npz")
+    assert meta["coordinates"] == "z" and meta["averaged_extent"][0] == pytest.approx([-0.1, 0.1])
+    capsys.readouterr()
+    for args, msg in ((["--bounds", "0,1,0,1,0,1"], "--bounds: needs --shape"),
+                      (["--shape", "2,2,2"], "--shape: needs --bounds"),
+                      (["--bounds", "0,1,0,1,0,1", "--shape", "2,2,2", "--grid", "box"],
+                       "--grid: not with --bounds"),
+                      (["--bounds", "0,1,0,1,0,1", "--shape", "2,0,2"], "--shape:"),
+                      (["--bounds", "0,1,0,1,0,1", "--shape", "2,2,2", "--coordinates", "z"],
+                       "--shape: with --coordinates z")):
+        assert run_fields(tmp_path / "x", *args) == 2
+        err = capsys.readouterr().err
+        assert msg in err and err.count("error") == 1, (args, err)
