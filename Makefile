@@ -40,7 +40,7 @@ deb:
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PY_BOOT) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test,dask,pipelines]'
+	$(PY) -m pip install -q -e '.[test,dask,pipelines,netcdf]'
 	@touch $@
 
 venv: $(STAMP)

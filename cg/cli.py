@@ -212,6 +212,25 @@ def _shape3(text):
     return vals
 
 
+def _formats(text):
+    names = {"vti": "vti", "npz": "npz", "netcdf": "nc", "nc": "nc"}
+    out = []
+    for t in (v.strip().lower() for v in text.split(",")):
+        if t not in names:
+            raise ValueError(f"expected vti, npz or netcdf, got {t!r}")
+        if names[t] not in out:
+            out.append(names[t])
+    if not out:
+        raise ValueError("names no format")
+    if "nc" in out:
+        try:
+            import xarray  # noqa: F401
+        except ImportError:
+            raise ValueError("netcdf needs xarray: pip install xarray netCDF4 "
+                             "(or the cg[netcdf] extra)") from None
+    return tuple(out)
+
+
 def _coordinates(text):
     from .fields import parse_coordinates
 
@@ -663,7 +682,8 @@ def cmd_fields(a) -> int:
     if math.isnan(d):
         record["mean_diameter"] = None
     params = {k: record[k] for k in PARAM_KEYS}
-    series = SeriesOutput(out, a.basename, params, sel, resume=a.resume, overwrite=a.overwrite)
+    series = SeriesOutput(out, a.basename, params, sel, resume=a.resume, overwrite=a.overwrite,
+                          formats=a.format)
     series.check()
     log.info("cg fields: %d frames, %s kernel R = %.4g m (%s, d = %.4g m), cutoff %.4g m, "
              "%s grid %s, voxel %.4g m, %d fields%s -> %s", len(sel), kernel.name, kernel.width,
@@ -678,7 +698,7 @@ def cmd_fields(a) -> int:
                       wall_keywords=a.wall_keywords.split() if a.wall_keywords else None,
                       reference_step=ref_step, kernel=kernel.as_dict(), grid=grid.as_dict(),
                       fields=fields, out=stage, basename=a.basename, engine=engine,
-                      block=a.block, options=options)
+                      block=a.block, options=options, formats=list(a.format))
     t0 = time.perf_counter()
     try:
         res = run_series(spec, sel, workers=a.workers, scheduler=a.scheduler, resume=True,
@@ -802,6 +822,9 @@ def make_parser():
                    "neighbouring dumps, (X(t+) - X(t-))/(t+ - t-): their average over that window")
     f.add_argument("--average", action="store_true",
                    help="also write the time average over the frames (basename_mean.vti/.npz)")
+    f.add_argument("--format", default=("vti", "npz"), type=_type(_formats),
+                   help="files per frame: any of vti, npz, netcdf (.nc, through xarray), "
+                   "comma-separated (default vti,npz)")
     f.add_argument("--basename", default="cg", type=_type(_basename))
     f.add_argument("-q", "--quiet", action="store_true",
                    help="no progress bar and no info lines (warnings and errors only; Dask's logs off)")

@@ -78,6 +78,13 @@ class FieldSet(dict):
         self.grid = grid
         self.meta = meta
 
+    def to_xarray(self):
+        """The fields as an xarray Dataset (dims x, y, z and component/row/column; units and
+        the metadata as attributes; see :mod:`cg.netcdf`)."""
+        from .netcdf import to_xarray
+
+        return to_xarray(self.grid, dict(self), self.meta)
+
 
 def default_kernel(frame: Frame, factor: float = 1.5) -> Gaussian:
     """Gaussian of width R = factor · d, d the mass-weighted mean diameter (thesis: R = 1.5 d)."""

@@ -442,7 +442,7 @@ class SeriesOutput:
     # -- files --------------------------------------------------------------------------
     def _series_files(self, folder, basename=None):
         b = re.escape(basename or self.basename)
-        pat = re.compile(rf"^{b}(_(\d{{5,}}|mean)\.(vti|npz)|\.pvd|\.series\.json)$")
+        pat = re.compile(rf"^{b}(_(\d{{5,}}|mean)\.(vti|npz|nc)|\.pvd|\.series\.json)$")
         try:
             return sorted(e.name for e in os.scandir(folder) if pat.match(e.name) and e.is_file())
         except FileNotFoundError:
@@ -526,7 +526,12 @@ class SeriesOutput:
             if not p.is_file():
                 return False
             try:
-                meta = (check_vti if name.endswith(".vti") else check_npz)(p)
+                if name.endswith(".nc"):
+                    from .netcdf import check_netcdf
+
+                    meta = check_netcdf(p)
+                else:
+                    meta = (check_vti if name.endswith(".vti") else check_npz)(p)
             except (OSError, ValueError) as e:
                 log.info("resume: redoing frame %d: %s", k, e)
                 self.redone.append(str(p))

@@ -472,7 +472,7 @@ class SeriesWriter:
     context manager (``close()`` on exit, also after an exception).
     """
 
-    FORMATS = ("vti", "npz")
+    FORMATS = ("vti", "npz", "nc")
 
     def __init__(self, outdir, basename="cg", formats=("vti", "npz"), pvd_each_frame=True):
         if isinstance(formats, str):
@@ -488,7 +488,7 @@ class SeriesWriter:
         self.basename = basename
         self.formats = formats
         self.pvd_each_frame = bool(pvd_each_frame) and "vti" in formats
-        self._pattern = re.compile(rf"^{re.escape(basename)}_(\d{{5,}})\.(vti|npz)$")
+        self._pattern = re.compile(rf"^{re.escape(basename)}_(\d{{5,}})\.(vti|npz|nc)$")
         self._index = self._load_index()
 
     # -- paths ----------------------------------------------------------
@@ -522,7 +522,12 @@ class SeriesWriter:
         written = []
         for fmt in self.formats:
             p = self.path(index, fmt)
-            (write_vti if fmt == "vti" else write_npz)(p, grid, fields, meta)
+            if fmt == "nc":
+                from .netcdf import write_netcdf
+
+                write_netcdf(p, grid, fields, meta)
+            else:
+                (write_vti if fmt == "vti" else write_npz)(p, grid, fields, meta)
             written.append(p)
         self._index[str(index)] = {"time": time, "files": {p.name: self._stamp(p) for p in written}}
         self._save_index()
@@ -594,12 +599,17 @@ class SeriesWriter:
                 return float(rec["time"]), False
         # cache miss or stale: read the time back from the frame itself (npz is cheap)
         t = None
-        for fmt in ("npz", "vti"):
+        for fmt in ("npz", "vti", "nc"):
             if fmt not in fmts:
                 continue
             p = self.path(idx, fmt)
             try:
-                meta = _read_npz_meta(p) if fmt == "npz" else read_vti(p)[2]
+                if fmt == "nc":
+                    from .netcdf import read_netcdf
+
+                    meta = read_netcdf(p)[2]
+                else:
+                    meta = _read_npz_meta(p) if fmt == "npz" else read_vti(p)[2]
                 t = float(meta["time"])
                 break
             except Exception as err:  # unreadable / foreign file

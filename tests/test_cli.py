@@ -302,3 +302,33 @@ def test_explicit_grid_bounds_and_shape(tmp_path, capsys):
         assert run_fields(tmp_path / "x", *args) == 2
         err = capsys.readouterr().err
         assert msg in err and err.count("error") == 1, (args, err)
+
+
+def test_netcdf_output_and_xarray(tmp_path):
+    """--format netcdf: one .nc per frame that xarray opens with dims, units and the metadata,
+    holding the .npz's values; FieldSet.to_xarray gives the same Dataset in memory."""
+    xr = pytest.importorskip("xarray")
+    from cg.netcdf import read_netcdf
+
+    assert run_fields(tmp_path, "--format", "npz,netcdf", "--fields", "density,velocity,stress",
+                      "--domain", "walls", "--wall-log", str(DATA / "walls.txt"), "--stderr") == 0
+    assert (tmp_path / "cg_00001.nc").is_file() and not (tmp_path / "cg_00001.vti").exists()
+    ds = xr.open_dataset(tmp_path / "cg_00001.nc")
+    assert ds["stress"].dims == ("x", "y", "z", "row", "column") and ds["stress"].attrs["units"] == "Pa"
+    assert ds["velocity"].dims == ("x", "y", "z", "component") and ds["density"].attrs["units"] == "kg m-3"
+    assert ds["velocity_stderr"].attrs["long_name"] == "standard error of velocity"
+    assert json.loads(ds.attrs["cg_meta"])["kernel"] == "gaussian" and ds.attrs["width"] > 0
+    g, f, meta = read_npz(tmp_path / "cg_00001.npz")
+    np.testing.assert_array_equal(ds["stress"].values, f["stress"])
+    np.testing.assert_array_equal(ds["x"].values, g.axis(0))
+    g2, f2, m2 = read_netcdf(tmp_path / "cg_00001.nc")
+    assert g2 == g and m2["step"] == meta["step"] and f2["mask"].dtype == np.uint8
+    np.testing.assert_array_equal(f2["mask"], f["mask"])
+    ds.close()
+    # --resume reads the .nc back and keeps it
+    before = (tmp_path / "cg_00000.nc").stat().st_mtime_ns
+    assert run_fields(tmp_path, "--format", "npz,netcdf", "--fields", "density,velocity,stress",
+                      "--domain", "walls", "--wall-log", str(DATA / "walls.txt"), "--stderr",
+                      "--resume") == 0
+    assert (tmp_path / "cg_00000.nc").stat().st_mtime_ns == before
+    assert run_fields(tmp_path / "bad", "--format", "vtk") == 2

@@ -98,3 +98,21 @@ def test_derived_fields_only_on_request():
     A = np.diag([-0.02, -0.03, -0.01])
     c = (g.shape[0] // 2, 1, g.shape[2] // 2)
     assert f["volumetric_strain"][c] == pytest.approx(np.trace(A), rel=0.05)
+
+
+def test_to_xarray_dims_of_every_kind_of_field():
+    pytest.importorskip("xarray")
+    fr = compressed_lattice(n=6)
+    g = cg.Grid.box([[0, 6]] * 3, 0.75)
+    f = coarse_grain(fr, g, Gaussian(1.5), fields=["density", "stress", "boundary_force",
+                                                    "principal_stress", "principal_directions"])
+    ds = f.to_xarray()
+    assert ds["density"].dims == ("x", "y", "z")
+    assert ds["boundary_force"].dims == ("x", "y", "z", "component")
+    assert ds["stress"].dims == ("x", "y", "z", "row", "column")
+    assert ds["principal_stress"].dims == ("x", "y", "z", "eigen")
+    assert ds["principal_directions"].dims == ("x", "y", "z", "component", "eigen")
+    assert list(ds["eigen"].values) == [1, 2, 3] and ds["x"].attrs["units"] == "m"
+    sel = ds["stress"].sel(row="x", column="x").values
+    np.testing.assert_array_equal(sel, f["stress"][..., 0, 0])
+    assert ds.attrs["kernel"] == "gaussian" and ds.attrs["grid_shape"] == [8, 8, 8]
