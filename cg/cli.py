@@ -439,6 +439,19 @@ def _select(a, steps):
                            f"the frames --every {a.every} keeps")
         wanted = set(a.steps)
         sel = [s for s in sel if s in wanted]
+    if a.tmin is not None or a.tmax is not None:
+        opt = "--tmin" if a.tmin is not None else "--tmax"
+        if not a.dt:
+            raise CLIError(f"{opt}: needs --dt (frame times are TIMESTEP x dt)")
+        lo = -math.inf if a.tmin is None else a.tmin
+        hi = math.inf if a.tmax is None else a.tmax
+        if lo > hi:
+            raise CLIError(f"--tmin {lo:g} is after --tmax {hi:g}")
+        kept = [s for s in sel if lo - 1e-9 * abs(lo) <= s * a.dt <= hi + 1e-9 * abs(hi)]
+        if not kept:
+            raise CLIError(f"{opt}: no frame between t = {lo:g} and {hi:g} s (the frames run from "
+                           f"{sel[0] * a.dt:g} to {sel[-1] * a.dt:g} s)")
+        sel = kept
     return sel
 
 
@@ -781,6 +794,8 @@ def make_parser():
     f.add_argument("--dt", type=_type(_positive_float), help="timestep, to turn steps into times")
     f.add_argument("--every", type=_type(_positive_int), default=1, help="use every n-th frame")
     f.add_argument("--steps", type=_type(_step_list), help="comma-separated steps to process")
+    f.add_argument("--tmin", type=_type(float), help="only frames at t >= TMIN s (t = TIMESTEP x --dt)")
+    f.add_argument("--tmax", type=_type(float), help="only frames at t <= TMAX s")
     f.add_argument("--pair-keywords", help="keywords of compute pair/gran/local, e.g. 'pos id force contactPoint'")
     f.add_argument("--wall-keywords", help="keywords of compute wall/gran/local, e.g. 'pos id force'")
     f.add_argument("--resume", action="store_true",
@@ -821,7 +836,9 @@ def make_parser():
                    help="particle velocities: the dumped ones (default) or displacement over the "
                    "neighbouring dumps, (X(t+) - X(t-))/(t+ - t-): their average over that window")
     f.add_argument("--average", action="store_true",
-                   help="also write the time average over the frames (basename_mean.vti/.npz)")
+                   help="also write the time average over the frames (basename_mean.vti/.npz): "
+                   "MercuryCG's TimeAveragedCG (sums averaged, ratios after, fluctuations about "
+                   "the time mean) and <field>_std")
     f.add_argument("--format", default=("vti", "npz"), type=_type(_formats),
                    help="files per frame: any of vti, npz, netcdf (.nc, through xarray), "
                    "comma-separated (default vti,npz)")

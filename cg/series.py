@@ -191,25 +191,104 @@ def process_frame(spec: SeriesSpec, index: int, step: int, average: bool = False
 
 
 class Mean:
-    """Running mean over frames of each field, voxel by voxel over the frames where it is finite."""
+    r"""Time average over frames as MercuryCG's TimeAveragedCG: the kernel *sums* are averaged
+    and the ratios taken after, and the fluctuations are about the time mean.
+
+    With ⟨·⟩ the mean over the frames (0 where a sum field is empty):
+
+    * ρ̄ = ⟨ρ⟩, p̄ = ⟨ρv⟩, v̄ = p̄/ρ̄, ū = ⟨ρu⟩/ρ̄ (NaN where ρ̄ = 0);
+    * the kinetic stress about the time-mean velocity, σ̄ᵏ = −(⟨Σ m V⊗V φ⟩ − ρ̄ v̄⊗v̄), with
+      Σ m V⊗V φ = ρ v⊗v − σᵏ of each frame, so it includes the velocity's fluctuations in time;
+      σ̄ = ⟨σᶜ⟩ + σ̄ᵏ and P̄ = −tr σ̄/3 (⟨σᶜ⟩ = σ − σᵏ of each frame where σᶜ is not written);
+    * every other field (contact stress, boundary force, volume fraction, the gradients, …)
+      is the mean of its per-frame values where they are finite;
+    * ``<field>_std``: the standard deviation over the frames of each field's per-frame values
+      (population, where finite), the time scatter the mean hides.
+
+    Which rule a field followed is in ``rules`` (written to the mean's metadata)."""
+
+    SUM_RATIO = ("density", "momentum", "velocity", "displacement", "kinetic_stress", "stress",
+                 "pressure")
 
     def __init__(self):
-        self.sum, self.count, self.n = {}, {}, 0
+        self.sum, self.sq, self.count, self.n = {}, {}, {}, 0
+        self.sums = {}
+
+    def _acc(self, store, k, a):
+        if k not in store:
+            store[k] = np.zeros(a.shape)
+        store[k] += a
 
     def add(self, fields):
         self.n += 1
         for k, a in fields.items():
+            a = np.asarray(a, float)
             ok = np.isfinite(a)
-            if k not in self.sum:
-                self.sum[k] = np.zeros(a.shape)
-                self.count[k] = np.zeros(a.shape, np.int64)
-            self.sum[k] += np.where(ok, a, 0.0)
-            self.count[k] += ok
+            z = np.where(ok, a, 0.0)
+            self._acc(self.sum, k, z)
+            self._acc(self.sq, k, z * z)
+            self._acc(self.count, k, ok.astype(float))
+        rho = fields.get("density")
+        if rho is None:
+            return
+        rho = np.nan_to_num(np.asarray(rho, float))
+        self._acc(self.sums, "rho", rho)
+        v = fields.get("velocity")
+        if v is not None:
+            v = np.nan_to_num(np.asarray(v, float))
+            self._acc(self.sums, "p", rho[..., None] * v)
+            kin = fields.get("kinetic_stress")
+            if kin is not None:
+                K = rho[..., None, None] * v[..., :, None] * v[..., None, :] - np.nan_to_num(kin)
+                self._acc(self.sums, "K", K)
+                sc = fields.get("contact_stress")
+                if sc is None and fields.get("stress") is not None:
+                    sc = np.asarray(fields["stress"], float) - np.asarray(kin, float)
+                if sc is not None:
+                    self._acc(self.sums, "sc", np.nan_to_num(sc))
+        u = fields.get("displacement")
+        if u is not None:
+            self._acc(self.sums, "rhou", rho[..., None] * np.nan_to_num(np.asarray(u, float)))
 
     def result(self):
+        out, self.rules = {}, {}
         with np.errstate(invalid="ignore", divide="ignore"):
-            return {k: np.where(self.count[k] > 0, self.sum[k] / np.maximum(self.count[k], 1), np.nan)
-                    for k in self.sum}
+            for k in self.sum:
+                c = self.count[k]
+                m = np.where(c > 0, self.sum[k] / np.maximum(c, 1), np.nan)
+                out[k] = m
+                var = np.where(c > 0, self.sq[k] / np.maximum(c, 1) - m * m, np.nan)
+                out[k + "_std"] = np.sqrt(np.maximum(var, 0.0))
+                self.rules[k] = "mean of the frames' values"
+            S, n = self.sums, float(self.n)
+            if "rho" in S and n:
+                rho = S["rho"] / n
+                safe = np.where(rho > 0, rho, np.nan)
+                if "density" in out:
+                    out["density"] = rho
+                if "p" in S:
+                    vbar = (S["p"] / n) / safe[..., None]
+                    if "momentum" in out:
+                        out["momentum"] = S["p"] / n
+                    if "velocity" in out:
+                        out["velocity"] = vbar
+                    if "K" in S:
+                        kin = -(S["K"] / n - rho[..., None, None] * vbar[..., :, None] * vbar[..., None, :])
+                        kin = np.where((rho > 0)[..., None, None], kin, 0.0)
+                        if "kinetic_stress" in out:
+                            out["kinetic_stress"] = kin
+                        if "sc" in S:
+                            sig = S["sc"] / n + kin
+                            if "stress" in out:
+                                out["stress"] = sig
+                            if "pressure" in out:
+                                out["pressure"] = -np.trace(sig, axis1=-2, axis2=-1) / 3.0
+                if "rhou" in S and "displacement" in out:
+                    out["displacement"] = (S["rhou"] / n) / safe[..., None]
+                for k in self.SUM_RATIO:
+                    if k in out:
+                        self.rules[k] = "time-averaged sums, ratios after (TimeAveragedCG)"
+        return out
 
 
 @contextlib.contextmanager
@@ -337,7 +416,8 @@ def _run_series(spec, steps, workers, scheduler, resume, average, progress, dash
         res = mean.result()
         meta = {"kind": "time average", "frames": mean.n, **spec.kernel, "grid": g,
                 "source": spec.particles, "steps": [int(s) for s in steps],
-                "options": spec.options}
+                "options": spec.options, "rules": mean.rules,
+                "std": "<field>_std: population standard deviation over the frames"}
         write_vti(os.path.join(spec.out, f"{spec.basename}_mean.vti"), grid, res, meta)
         write_npz(os.path.join(spec.out, f"{spec.basename}_mean.npz"), grid, res, meta)
         out["mean"] = res

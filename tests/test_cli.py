@@ -332,3 +332,19 @@ def test_netcdf_output_and_xarray(tmp_path):
                       "--resume") == 0
     assert (tmp_path / "cg_00000.nc").stat().st_mtime_ns == before
     assert run_fields(tmp_path / "bad", "--format", "vtk") == 2
+
+
+def test_tmin_tmax_select_frames_and_time_average(tmp_path, capsys):
+    assert run_fields(tmp_path, "--tmin", "0.602", "--fields", "density,velocity", "--average") == 0
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["steps"] == [12080]
+    grid, m, meta = read_npz(tmp_path / "cg_mean.npz")
+    _, f, _ = read_npz(tmp_path / "cg_00000.npz")
+    np.testing.assert_allclose(m["density"], f["density"], rtol=1e-14)
+    assert np.nanmax(m["density_std"]) == 0.0 and meta["frames"] == 1
+    capsys.readouterr()
+    assert run_fields(tmp_path / "n", "--tmin", "0.7") == 2
+    assert "--tmin: no frame between t = 0.7" in capsys.readouterr().err
+    assert main(["fields", "--particles", str(DATA / "part.*.dump"), "--tmax", "1", "-q",
+                 "-o", str(tmp_path / "d")]) == 2
+    assert "--tmax: needs --dt" in capsys.readouterr().err

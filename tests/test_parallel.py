@@ -72,12 +72,27 @@ def test_dask_two_workers_equal_serial_and_average(tmp_path):
         for name in a:
             assert np.array_equal(a[name], b[name], equal_nan=True), name
     assert len(read_pvd(tmp_path / "dask" / "cg.pvd")) == 2
-    # the average is the mean of the two frames
+    # the average is TimeAveragedCG's: sums averaged, ratios after, fluctuations about the
+    # time mean; other fields the mean of the frames; <field>_std their scatter over the frames
     _, f0, _ = read_npz(tmp_path / "serial" / "cg_00000.npz")
     _, f1, _ = read_npz(tmp_path / "serial" / "cg_00001.npz")
     _, m, meta = read_npz(tmp_path / "dask" / "cg_mean.npz")
-    assert meta["frames"] == 2
-    assert np.allclose(m["pressure"], 0.5 * (f0["pressure"] + f1["pressure"]), rtol=1e-14)
+    assert meta["frames"] == 2 and "TimeAveragedCG" in meta["rules"]["velocity"]
+    rho = 0.5 * (f0["density"] + f1["density"])
+    assert np.allclose(m["density"], rho, rtol=1e-14)
+    ok = rho > 0
+    v = (np.nan_to_num(f0["density"][..., None] * f0["velocity"])
+         + np.nan_to_num(f1["density"][..., None] * f1["velocity"])) / (2 * rho[..., None])
+    assert np.allclose(m["velocity"][ok], v[ok], rtol=1e-12)
+    rvv = 0.5 * sum(np.nan_to_num(f["density"][..., None] * (f["velocity"] ** 2).sum(-1)[..., None])
+                    for f in (f0, f1))[..., 0]
+    extra = (rvv - rho * (v ** 2).sum(-1)) / 3          # tr(⟨ρvv⟩ − ρ̄ v̄v̄)/3 ≥ 0
+    P = 0.5 * (f0["pressure"] + f1["pressure"]) + extra
+    assert np.allclose(m["pressure"][ok], P[ok], rtol=1e-10, atol=1e-9 * np.abs(P[ok]).max())
+    assert np.all(extra[ok] >= -1e-12 * np.abs(rvv).max()) and extra[ok].max() > 0
+    assert np.allclose(m["strain"], 0.5 * (f0["strain"] + f1["strain"]), rtol=1e-14, equal_nan=True)
+    assert np.allclose(m["pressure_std"], 0.5 * np.abs(f0["pressure"] - f1["pressure"]), rtol=1e-6,
+                       atol=1e-9 * np.abs(f0["pressure"]).max())
     # resume skips both frames and still averages them
     again = run_series(_spec(tmp_path / "dask"), steps, resume=True, progress=False, average=True)
     assert again["written"] == [] and again["skipped"] == 2
