@@ -134,9 +134,12 @@ def cost_block(repeat=5):
     cases = [("plain", dict()), ("renormalise", dict(boundary="renormalise")),
              ("stderr", dict(stderr=True)), ("linear + stderr", dict(boundary="linear", stderr=True))]
     best = {name: np.inf for name, _ in cases}
+    parts = {}
     for _ in range(repeat):
         for name, kw in cases:
-            best[name] = min(best[name], bench.run(1, **kw)["total_s"])
+            r = bench.run(1, **kw)
+            if r["total_s"] < best[name]:
+                best[name], parts[name] = r["total_s"], r["time_per_group_s"]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     L = [f"Written by `python -m cg.validation --cost` on {time.strftime('%Y-%m-%d')}, "
          f"{os.cpu_count()} cores, load {load:.1f}: the `make bench` lattice, best of {repeat} "
@@ -145,6 +148,12 @@ def cost_block(repeat=5):
     for name, _ in cases:
         rel = "—" if name == "plain" else f"{100 * (best[name] / best['plain'] - 1):+.0f} %"
         L.append(f"| {name} | {best[name]:.2f} s | {rel} |")
+    groups = sorted({g for p in parts.values() for g in p}, key=lambda g: -parts["linear + stderr"].get(g, 0))
+    L += ["", "Where the time goes (seconds per part of `coarse_grain`, the best run of each):", "",
+          "| part | " + " | ".join(name for name, _ in cases) + " |",
+          "|---|" + "---|" * len(cases)]
+    for g in groups:
+        L.append(f"| {g} | " + " | ".join(f"{parts[name].get(g, 0.0):.2f}" for name, _ in cases) + " |")
     return "\n".join(L) + "\n"
 
 
