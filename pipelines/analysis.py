@@ -306,6 +306,10 @@ PROMOTIONS = (
     ("S", "S_displacement", "S_instantaneous",
      "S_CG from displacement velocities over 2 dumps vs the walls' power over the same window"),
     # the thesis' strain definitions against the Lagrangian description (issue 11 item 5)
+    ("P_z", "P_z_corrected", "P_z_slab",
+     "P_CG(z), walls' domain and renormalised sums, vs p_top + ρ g (z_top − z) (Eq. 15)"),
+    ("P_t", "P_t_corrected", "P_t_slab",
+     "P_CG(z_probe), walls' domain and renormalised sums, vs Eq. (15) at the end"),
     ("tr_eps", "tr_eps_lagrangian", "tr_eps_as_thesis",
      "det F − 1 (Lagrangian, F = ∂x/∂X) vs ΔV/V0 (Eq. 7): like with like"),
     ("eps_xx", "eps_xx_lagrangian", "eps_xx_as_thesis",
@@ -450,6 +454,30 @@ def _gravity(ctx, s):
     m["P_t"] = {"mean_abs": float(abs(e_end)), "std_abs": None, "bias": float(e_end), "n": 1,
                 "z_probe": z_p, "t": float(t[-1]), "P_cg": float(P_t_cg[-1]), "P_ana": P_t_ana,
                 "last_quarter": M.stats(M.rel_error(P_t_cg[late], P_t_ana))}
+    P_corr = None
+    if ctx.read_frames_contacts is not None:
+        # the same profile with the walls' domain and renormalised sums: the kernel cut by the
+        # bottom wall no longer lowers P there (cg.fields, boundary corrections)
+        from cg.fields import coarse_grain
+
+        fr = next(iter(ctx.read_frames_contacts([int(s.step[k])])))
+        fc = coarse_grain(fr, ctx.grid, ctx.kernel, fields=["pressure"], domain="walls",
+                          boundary="renormalise")
+        j = ctx.grid.shape[1] // 2
+        P_corr = band_profile(np.asarray(fc["pressure"][:, j, :], float), 2, c, L, x=s.x, z=s.z)
+        stc, errc = M.profile_error(s.z, P_corr, P_ana, zlo, z_top, margin, "local", PROFILE_THRESHOLD)
+        P_corr = {"corrected": {"coord": s.z, "cg": P_corr, "stderr": None, "ana": P_ana, "err": errc}}
+        stc.update(t=float(t[k]), boundary_distance_r=stc["boundary_distance"] / ctx.mean_radius,
+                   **{key: st[key] for key in ("rho", "z_top", "p_top", "top_in_contact",
+                                               "side_pressure_ratio")})
+        m["P_z_corrected"] = stc
+        pc = P_corr["corrected"]["cg"]
+        okc = np.isfinite(pc)
+        Pt_c = float(np.interp(z_p, s.z[okc], pc[okc]))
+        ec = M.rel_error(Pt_c, P_t_ana)
+        m["P_t_corrected"] = {"mean_abs": float(abs(ec)), "std_abs": None, "bias": float(ec), "n": 1,
+                              "z_probe": z_p, "t": float(t[-1]), "P_cg": Pt_c, "P_ana": P_t_ana}
+        promote(m)
     # u_z of the top layer against the top wall's travel (thesis A.4.6: the probe wall comes
     # down after the relaxation, stops on the top layer and follows it; its travel is the
     # engine's measure of the layer's settlement, independent of the CG input)
@@ -484,6 +512,7 @@ def _gravity(ctx, s):
     info = {"z_top": z_top, "p_top": p_top, "rho": rho, "z_probe": z_p, "t_end": float(t[-1])}
     plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx),
             "Pz": {"z": s.z, "cg": P_cg, "szz": szz_cg, "ana": P_ana, "err": err, "lo": zlo,
+                   "variants": P_corr,
                    "hi": z_top, "interval": st["interval"], "t": float(t[-1])},
             "Pt": {"t": t, "cg": P_t_cg, "ana": P_t_ana, "z": z_p}, "uz": prof_u,
             "sigma": s.avg["sigma"], "eps": s.avg["eps"], "window": (None, None)}

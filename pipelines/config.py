@@ -143,6 +143,8 @@ QUANTITY_LABELS = {
     "eps_xx_lagrangian": "ε_xx (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
     "eps_yy_lagrangian": "ε_yy (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
     "eps_zz_lagrangian": "ε_zz (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
+    "P_z_slab": "P_CG(z) on the slab, plain kernel, vs Eq. (15)",
+    "P_t_slab": "P_CG(z_probe) on the slab, plain kernel, vs Eq. (15) at the end",
     "tr_eps_as_thesis": "tr ε_CG (Eulerian) vs ΔV/V0, as the thesis compared them",
     "eps_xx_as_thesis": "ε_xx,CG (Eulerian) vs (L−L0)/L0, as the thesis compared them",
     "eps_yy_as_thesis": "ε_yy,CG (Eulerian) vs (L−L0)/L0, as the thesis compared them",
@@ -163,5 +165,6 @@ VARIANT_OF = {"u_x_corrected": "u_x", "v_x_corrected": "v_x", "u_x_averaged": "u
               "eps_zz_lagrangian": "eps_zz", "tr_eps_rate_displacement": "tr_eps_rate",
               "S_displacement": "S", "v_x_displacement": "v_x", "u_x_slab": "u_x",
               "v_x_slab": "v_x", "tr_eps_rate_instantaneous": "tr_eps_rate",
-              "S_instantaneous": "S", "tr_eps_as_thesis": "tr_eps", "eps_xx_as_thesis": "eps_xx",
+              "S_instantaneous": "S", "P_z_slab": "P_z", "P_t_slab": "P_t",
+              "tr_eps_as_thesis": "tr_eps", "eps_xx_as_thesis": "eps_xx",
               "eps_yy_as_thesis": "eps_yy", "eps_zz_as_thesis": "eps_zz"}

@@ -21,7 +21,7 @@ ROWS = {
             "u_x_corrected", "u_x_averaged", "v_x_slab", "v_x_corrected", "v_x_averaged",
             "tr_eps_rate_displacement", "S_displacement", "v_x_displacement",
             "tr_eps_eulerian", "tr_eps_rate_a42", "sigma_xx", "sigma_yy", "sigma_zz"],
-    "gravity": ["P_z", "P_t", "u_z_top", "sigma_zz_z"],
+    "gravity": ["P_z", "P_t", "u_z_top", "sigma_zz_z", "P_z_slab", "P_t_slab"],
     # (triax tr ε crosses zero, so its relative error is meaningless: metrics.json only;
     #  shear S: the wall power is tiny and S_CG is noise, metrics.json only)
     "triax": ["eps_xx", "eps_yy", "eps_zz", "eps_xx_lagrangian", "eps_yy_lagrangian",

@@ -411,6 +411,10 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
             raise PipelineError(f"{shear_txt} is missing (rotation angle log of in.shear)")
         ctx.shear_log = io.read_wall_log(shear_txt)
     ctx.first_particles = _particles(first)
+    if spec.kind == "gravity":
+        ctx.kernel, ctx.reference = setup["kernel"], first
+        ctx.read_frames_contacts = lambda steps: iter_run_frames(
+            rundir, steps, setup.get("engine", "liggghts"), wl, dt=params["dt"])
     if spec.kind in ("iso", "triax"):
         engine_ = setup.get("engine", "liggghts")
         ctx.read_frames = lambda steps: iter_run_frames(rundir, steps, engine_, wl, contacts=False,

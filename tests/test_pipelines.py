@@ -350,10 +350,14 @@ def test_gravity_smoke(work):
     for key in ("P_z", "P_t", "sigma_zz_z", "P_z_monotone", "u_z_top_particles"):
         assert key in mm, key
     assert mm["P_z_monotone"]["monotone"], "hydrostatic CG P(z) must grow with depth"
-    # measured small size: P(z) 5.3 %, σ_zz balance 6.3 %, P_t 13.3 %
+    # measured small size: P(z) 5.5 % with the walls' domain and renormalised sums (5.3 %
+    # plain), σ_zz balance 6.3 %, P_t 8.2 % (13.3 % plain: the kernel cut by the bottom wall)
+    assert mm["P_z"]["promoted_from"] == "P_z_corrected" and mm["P_t"]["promoted_from"] == "P_t_corrected"
     assert mm["P_z"]["mean_abs"] < 0.08 and mm["P_z"]["n"] >= 4
+    assert mm["P_z_slab"]["mean_abs"] < 0.08
     assert mm["sigma_zz_z"]["mean_abs"] < 0.09
-    assert mm["P_t"]["mean_abs"] < 0.2
+    assert mm["P_t"]["mean_abs"] < 0.12 and mm["P_t_slab"]["mean_abs"] < 0.2
+    assert mm["P_t"]["mean_abs"] < mm["P_t_slab"]["mean_abs"]
     # the small random packing keeps pressing the top wall (≈ 500 Pa): no probe, no u_z_top
     assert mm["P_z"]["top_in_contact"] and "u_z_top" not in mm
     assert mm["u_z_top_particles"]["u_particles"] < 0       # the packing settles
