@@ -733,6 +733,66 @@ def cmd_fields(a) -> int:
     return 0
 
 
+_FILE_OPTS = {"--particles": "particles", "--contacts": "contacts", "--walls": "walls",
+              "--wall-log": "wall_log"}
+
+
+def expand_from(argv):
+    """``cg fields --from OUT/run.json [options]``: the options of the run that wrote OUT (its
+    recorded command, with the input files as the absolute paths it resolved), then the
+    options given here, which win; ``-o`` must be given anew."""
+    if not argv or argv[0] != "fields":
+        return argv
+    rest, src = [], None
+    it = iter(range(1, len(argv)))
+    for i in it:
+        v = argv[i]
+        if v == "--from":
+            if i + 1 >= len(argv):
+                raise CLIError("--from: expected a run.json")
+            src = argv[i + 1]
+            next(it, None)
+        elif v.startswith("--from="):
+            src = v.split("=", 1)[1]
+        else:
+            rest.append(v)
+    if src is None:
+        return argv
+    p = Path(src)
+    if p.is_dir():
+        p = p / "run.json"
+    try:
+        rec = json.loads(p.read_text())
+        old = shlex.split(rec["command"])
+    except OSError as e:
+        raise CLIError(f"--from: {p}: {e.strerror or e}") from None
+    except (ValueError, KeyError, TypeError):
+        raise CLIError(f"--from: {p}: not a run.json written by cg fields (no command)") from None
+    if old[:2] != ["cg", "fields"]:
+        raise CLIError(f"--from: {p}: its command is not 'cg fields' ({' '.join(old[:2])})")
+    base, files, k = [], rec.get("files") or {}, 2
+    while k < len(old):
+        v = old[k]
+        name = v.split("=", 1)[0]
+        takes = name in _FILE_OPTS or name in ("-o", "--output")
+        value = None
+        if takes and "=" not in v:
+            value = old[k + 1] if k + 1 < len(old) else None
+            k += 1
+        elif takes:
+            value = v.split("=", 1)[1]
+        k += 1
+        if name in ("-o", "--output"):
+            continue
+        if name in _FILE_OPTS:
+            base += [name, files.get(_FILE_OPTS[name]) or value]
+        elif not takes:
+            base.append(v)
+    if not any(v in ("-o", "--output") or v.startswith("--output=") for v in rest):
+        raise CLIError(f"--from {p}: give the new output folder with -o")
+    return ["fields"] + base + rest
+
+
 def cmd_info(a) -> int:
     from . import io
 
@@ -846,6 +906,9 @@ def make_parser():
     f.add_argument("-q", "--quiet", action="store_true",
                    help="no progress bar and no info lines (warnings and errors only; Dask's logs off)")
     f.add_argument("-o", "--output", required=True, help="output folder")
+    f.add_argument("--from", dest="from_run", metavar="RUN_JSON",
+                   help="repeat the run recorded in RUN_JSON (or its folder): its options, then "
+                   "the ones given here, which win; -o anew")
     f.set_defaults(func=cmd_fields)
     i = sub.add_parser("info", help="what a dump file holds (frames, particles, columns)")
     i.add_argument("file")
@@ -879,6 +942,9 @@ def _main(argv) -> int:
         return 2
 
     try:
+        if argv is not None or "--from" in sys.argv[1:] or any(
+                v.startswith("--from=") for v in sys.argv[1:]):
+            argv = expand_from(list(sys.argv[1:] if argv is None else argv))
         a = make_parser().parse_args(argv)
     except CLIError as e:
         return fail(e)

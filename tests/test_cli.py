@@ -348,3 +348,24 @@ def test_tmin_tmax_select_frames_and_time_average(tmp_path, capsys):
     assert main(["fields", "--particles", str(DATA / "part.*.dump"), "--tmax", "1", "-q",
                  "-o", str(tmp_path / "d")]) == 2
     assert "--tmax: needs --dt" in capsys.readouterr().err
+
+
+def test_from_run_json_repeats_a_run(tmp_path, monkeypatch, capsys):
+    """--from OUT/run.json: the same series again (input paths made absolute), options given
+    now override; the repeat's own run.json records the expanded command."""
+    assert run_fields(tmp_path / "a", "--fields", "density,pressure", "--n", "20") == 0
+    monkeypatch.chdir(tmp_path)                       # relative paths of the record do not matter
+    assert main(["fields", "--from", str(tmp_path / "a" / "run.json"), "-o", "b", "-q"]) == 0
+    _, fa, _ = read_npz(tmp_path / "a" / "cg_00001.npz")
+    _, fb, mb = read_npz(tmp_path / "b" / "cg_00001.npz")
+    assert set(fb) == {"density", "pressure"}
+    np.testing.assert_array_equal(fa["pressure"], fb["pressure"])
+    assert main(["fields", "--from", str(tmp_path / "a"), "--n", "10", "-o", "c", "-q"]) == 0
+    grid, fc, _ = read_npz(tmp_path / "c" / "cg_00000.npz")
+    assert grid.shape == (10, 3, 10)
+    assert "--n 10" in json.loads((tmp_path / "c" / "run.json").read_text())["command"]
+    capsys.readouterr()
+    assert main(["fields", "--from", str(tmp_path / "a")]) == 2
+    assert "give the new output folder with -o" in capsys.readouterr().err
+    assert main(["fields", "--from", str(tmp_path / "nowhere.json"), "-o", "d"]) == 2
+    assert "--from:" in capsys.readouterr().err
