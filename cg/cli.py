@@ -680,7 +680,8 @@ def cmd_fields(a) -> int:
         return os.path.abspath(p) if p else None
 
     record = {
-        "command": "cg " + shlex.join(a.argv) if a.argv is not None else " ".join(sys.argv),
+        "command": "cg " + shlex.join(a.argv) if a.argv is not None else shlex.join(
+            ["cg"] + sys.argv[1:]),
         "engine": engine, "particles": a.particles, "contacts": a.contacts,
         "walls": a.walls, "wall_log": a.wall_log,
         "files": {"particles": absolute(a.particles), "contacts": absolute(a.contacts),
@@ -768,9 +769,10 @@ def expand_from(argv):
         raise CLIError(f"--from: {p}: {e.strerror or e}") from None
     except (ValueError, KeyError, TypeError):
         raise CLIError(f"--from: {p}: not a run.json written by cg fields (no command)") from None
-    if old[:2] != ["cg", "fields"]:
+    head = old.index("fields") if "fields" in old[:4] else -1
+    if head < 0 or not os.path.basename(old[0]).startswith(("cg", "python")):
         raise CLIError(f"--from: {p}: its command is not 'cg fields' ({' '.join(old[:2])})")
-    base, files, k = [], rec.get("files") or {}, 2
+    base, files, k = [], rec.get("files") or {}, head + 1
     while k < len(old):
         v = old[k]
         name = v.split("=", 1)[0]

@@ -369,3 +369,19 @@ def test_from_run_json_repeats_a_run(tmp_path, monkeypatch, capsys):
     assert "give the new output folder with -o" in capsys.readouterr().err
     assert main(["fields", "--from", str(tmp_path / "nowhere.json"), "-o", "d"]) == 2
     assert "--from:" in capsys.readouterr().err
+
+
+def test_from_run_json_of_a_shell_run(tmp_path):
+    """A run started from the shell records a command that --from reads back."""
+    import subprocess
+    import sys
+
+    base = [sys.executable, "-m", "cg.cli", "fields", "--particles", str(DATA / "part.*.dump"),
+            "--fields", "density", "--n", "12", "-q"]
+    r = subprocess.run(base + ["-o", str(tmp_path / "a")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "a" / "run.json").read_text())["command"].startswith("cg fields ")
+    r = subprocess.run([sys.executable, "-m", "cg.cli", "fields", "--from", str(tmp_path / "a"),
+                        "-o", str(tmp_path / "b"), "-q"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert read_npz(tmp_path / "b" / "cg_00000.npz")[0].shape == (12, 3, 12)
