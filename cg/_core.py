@@ -183,6 +183,9 @@ def _point_sums(pos, w, ngrad, origin, h, shape, code, R, c, norm, gscale, start
     return acc
 
 
+# Kept apart from _point_sums on purpose: routing point_sums through this loop with
+# mom = sq = 0 gives the same bits but was measured slower on the `make bench` lattice
+# (particle loop 0.76 s against 0.42-0.72 s, same machine, interleaved runs).
 @njit(parallel=True, cache=True, fastmath=_FM)
 def _point_sums_ext(pos, w, ngrad, mom, sq, origin, h, shape, code, R, c, norm, gscale, starts, ends):
     """:func:`_point_sums` plus, for the first weight w₀ (the mass), the channels of the
