@@ -894,9 +894,11 @@ def make_parser():
                    help="eulerian (default: kernels at the current positions) or lagrangian "
                    "(kernels at the reference positions; F = dx/dX, strain = sym(du/dX))")
     f.add_argument("--velocity", default="instantaneous", type=str.lower,
-                   choices=["instantaneous", "displacement"],
-                   help="particle velocities: the dumped ones (default) or displacement over the "
-                   "neighbouring dumps, (X(t+) - X(t-))/(t+ - t-): their average over that window")
+                   choices=["instantaneous", "window", "displacement"],
+                   help="particle velocities: the dumped ones (default); 'window': the engine's "
+                   "average over the steps before each dump (LIGGGHTS fix ave/atom columns "
+                   "f_vwin[1..3], v_vwin_t); 'displacement': (X(t+) - X(t-))/(t+ - t-) over the "
+                   "neighbouring dumps, their average over that window")
     f.add_argument("--average", action="store_true",
                    help="also write the time average over the frames (basename_mean.vti/.npz): "
                    "MercuryCG's TimeAveragedCG (sums averaged, ratios after, fluctuations about "

@@ -132,7 +132,13 @@ def compute_frame(spec: SeriesSpec, step: int, frame=None):
     ref = _reference(spec)
     opts = dict(spec.options or {})
     vwin = None
-    if opts.pop("velocity", None) == "displacement":
+    vmode = opts.pop("velocity", None)
+    if vmode == "window":
+        from .velocity import window_velocities, with_velocities
+
+        V, vwin = window_velocities(frame)
+        frame = with_velocities(frame, V, "window")
+    elif vmode == "displacement":
         from .velocity import displacement_velocities, neighbours, with_velocities
 
         before, after = neighbours(_spec_steps(spec), frame.step)
@@ -151,7 +157,7 @@ def compute_frame(spec: SeriesSpec, step: int, frame=None):
     if spec.options:
         f.meta["options"] = spec.options
     if vwin is not None:
-        f.meta["velocity"] = "displacement"
+        f.meta["velocity"] = vmode
         f.meta["velocity_window"] = vwin
     if moving:       # this frame's grid is the series grid with the walls' extent
         f.meta["series_grid"] = dict(spec.grid)

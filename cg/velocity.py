@@ -11,6 +11,12 @@ series), is the time average of V_a over [t₋, t₊] exactly (it is the integra
 ε̇ and S built from it are the window averages of the Lagrangian particle motion, centred at t
 when the frames are evenly spaced.  Particles are matched by id; across periodic boundaries the
 difference is taken as the minimum image.
+
+The window velocity is the engine's own time average of V_a over the W steps ending at the
+dump (LIGGGHTS ``fix ave/atom 1 W N vx vy vz``, YADE the displacement over those W steps),
+read with the frame (``frame.meta["window_velocities"]``, its length in seconds in
+``frame.meta["velocity_window_s"]``): a backward window [t − W Δt, t].  A dump written before
+the window had filled (LIGGGHTS writes zeros at step 0) records length 0 and is refused.
 """
 from __future__ import annotations
 
@@ -20,7 +26,7 @@ import numpy as np
 
 from .frame import Frame, FrameError
 
-MODES = ("instantaneous", "displacement")
+MODES = ("instantaneous", "window", "displacement")
 
 
 def check_mode(mode):
@@ -67,7 +73,22 @@ def _by_id(frame, other):
     return other.positions[order[k]]
 
 
-def with_velocities(frame: Frame, V) -> Frame:
+def window_velocities(frame: Frame):
+    """(V, [t − W, t]): the frame's window-averaged velocities and their window (FrameError
+    when the frame has none or its window had not filled)."""
+    V = frame.meta.get("window_velocities")
+    if V is None:
+        raise FrameError(f"{frame.source}: velocity 'window' needs window-averaged velocity "
+                         "columns (LIGGGHTS: f_vwin[1] f_vwin[2] f_vwin[3] and v_vwin_t from "
+                         "fix ave/atom, see sims/liggghts/inc/dumps.in; YADE: vel_window)")
+    W = frame.meta.get("velocity_window_s")
+    if W is None or not float(W) > 0:
+        raise FrameError(f"{frame.source}: step {frame.step}: the velocity window had not filled "
+                         f"(window length {W!r} s): no window-averaged velocity at this step")
+    return np.asarray(V, float), [float(frame.time) - float(W), float(frame.time)]
+
+
+def with_velocities(frame: Frame, V, mode="displacement") -> Frame:
     """A copy of ``frame`` with velocities ``V``."""
     return dataclasses.replace(frame, velocities=np.asarray(V, float),
-                               meta={**frame.meta, "velocity": "displacement"})
+                               meta={**frame.meta, "velocity": mode})

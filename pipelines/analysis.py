@@ -299,6 +299,12 @@ def _iso(ctx, s):
 PROMOTIONS = (
     ("u_x", "u_x_averaged", "u_x_slab",
      "u_x(x), averaged coordinates (kernel across y, z between the walls; linear fit), vs affine Eq. (11a)"),
+    ("v_x", "v_x_window", "v_x_slab",
+     "v_x(x), averaged coordinates, the engine's window-averaged velocities, vs the walls' window speeds"),
+    ("tr_eps_rate", "tr_eps_rate_window", "tr_eps_rate_instantaneous",
+     "tr ε̇_CG from the engine's window-averaged velocities vs the walls' over the same window"),
+    ("S", "S_window", "S_instantaneous",
+     "S_CG from the engine's window-averaged velocities vs the walls' power over the same window"),
     ("v_x", "v_x_displacement", "v_x_slab",
      "v_x(x), averaged coordinates, displacement velocities over 2 dumps, vs the walls' window speeds"),
     ("tr_eps_rate", "tr_eps_rate_displacement", "tr_eps_rate_instantaneous",
@@ -323,10 +329,15 @@ PROMOTIONS = (
 
 def promote(m):
     """Swap in the like-with-like values (see PROMOTIONS), in place."""
+    done = set()
     for row, new, old, label in PROMOTIONS:
-        if new in m and row in m:
+        if new in m and row in m and row not in done:     # the first listed variant wins
             m[old] = m[row]
-            m[row] = {**m.pop(new), "label": label, "promoted_from": new}
+            e = m.pop(new)
+            if e.get("window_s"):
+                label = f"{label} (window {1e3 * float(e['window_s']):.0f} ms)"
+            m[row] = {**e, "label": label, "promoted_from": new}
+            done.add(row)
 
 
 def _iso_extras(ctx, s, R, m, prof, k_u, k_v, margin, t_from, t_to):
@@ -363,20 +374,45 @@ def _iso_extras(ctx, s, R, m, prof, k_u, k_v, margin, t_from, t_to):
         _iso_windowed(ctx, s, m, prof, k_v, margin, t_from)
 
 
-def _iso_windowed(ctx, s, m, prof, k_v, margin, t_from):
-    """tr ε̇, S and v_x from displacement velocities against the walls' window averages."""
-    from . import nearwall, windowed
+def _has_window_velocities(ctx, step):
+    fr = next(iter(ctx.read_frames([int(step)])))
+    return "window_velocities" in fr.meta and float(fr.meta.get("velocity_window_s") or 0) > 0
 
+
+def _iso_windowed(ctx, s, m, prof, k_v, margin, t_from):
+    """tr ε̇, S and v_x from time-averaged velocities against the walls' window averages: the
+    displacement over the neighbouring dumps, and the engine's window average where the dumps
+    carry it (sims/liggghts/inc/dumps.in, sims/yade/common.py)."""
     ph = _windows(ctx)
     # only the frames the rate metrics and the v_x profile use (their neighbours' particles
     # are read for the displacement velocities)
     t = s.time
     use = M.window(t, t_from, ph["t_first_stop"], include_to=False)
     use[k_v] = True
+    modes = ["displacement"]
+    if _has_window_velocities(ctx, s.step[k_v]):
+        modes.insert(0, "window")
+    for mode in modes:
+        _iso_rates(ctx, s, m, prof, k_v, margin, t_from, ph, use, mode)
+
+
+_RATE_NOTES = {
+    "displacement": "displacement velocities over the neighbouring dumps against the walls' "
+                    "motion over the same window",
+    "window": "the engine's mean particle velocity over the steps before each dump (LIGGGHTS "
+              "fix ave/atom, YADE the displacement over them) against the walls' motion over "
+              "the same window",
+}
+
+
+def _iso_rates(ctx, s, m, prof, k_v, margin, t_from, ph, use, mode):
+    from . import nearwall, windowed
+
     rs, vprof = windowed.rate_series(ctx.read_frames_contacts, ctx.read_frames,
                                      [int(v) for v in s.step[use]], ctx.reference, ctx.kernel,
                                      ctx.grid, ctx.wall_log, REGION_FRAC,
-                                     profile_steps=[int(s.step[k_v])], all_steps=list(map(int, s.step)))
+                                     profile_steps=[int(s.step[k_v])], all_steps=list(map(int, s.step)),
+                                     velocity=mode)
     W = windowed.window_references(ctx.wall_log, rs["t"], rs["t_minus"], rs["t_plus"])
     # frames whose whole window lies in the full-speed phase
     t_end = ph["t_first_stop"]
@@ -385,11 +421,11 @@ def _iso_windowed(ctx, s, m, prof, k_v, margin, t_from):
     for key, ours, theirs in (("tr_eps_rate", rs["tr_eps_rate"], W["tr_eps_rate"]),
                               ("S", rs["S"], W["S"])):
         e = M.series_error(tt, ours, theirs, t_from, t_end)
-        e["note"] = ("displacement velocities over the neighbouring dumps against the walls' "
-                     "motion over the same window")
+        e["note"] = _RATE_NOTES[mode]
         e["window_s"] = float(np.median(rs["t_plus"] - rs["t_minus"]))
-        m[f"{key}_displacement"] = e
-    s.avg["windowed"] = {**rs, "ref_tr_eps_rate": W["tr_eps_rate"], "ref_S": W["S"]}
+        m[f"{key}_{mode}"] = e
+    s.avg["windowed" if mode == "displacement" else f"windowed_{mode}"] = {
+        **rs, "ref_tr_eps_rate": W["tr_eps_rate"], "ref_S": W["S"]}
     k = k_v
     step = int(s.step[k])
     if step in vprof and "v_x" in prof:
@@ -397,11 +433,12 @@ def _iso_windowed(ctx, s, m, prof, k_v, margin, t_from):
         c, L, vc, Ld = W["c"][i], W["L"][i], W["v_c"][i], W["L_dot"][i]
         lo, hi = c[0] - L[0] / 2, c[0] + L[0] / 2
         ana = lambda x: ref.affine_velocity(x, c[0], L[0], vc[0], Ld[0])      # noqa: E731
-        st, pl = nearwall.variant_errors({"displacement": vprof[step]}, ana, lo, hi, margin, "max",
+        st, pl = nearwall.variant_errors({mode: vprof[step]}, ana, lo, hi, margin, "max",
                                          PROFILE_THRESHOLD, ctx.mean_radius, s.time[k])
-        st["displacement"]["window"] = vprof[step]["window"]
-        m["v_x_displacement"] = st["displacement"]
-        prof["v_x"].setdefault("variants", {})["displacement"] = pl["displacement"]
+        st[mode]["window"] = vprof[step]["window"]
+        st[mode]["window_s"] = float(vprof[step]["window"][1] - vprof[step]["window"][0])
+        m[f"v_x_{mode}"] = st[mode]
+        prof["v_x"].setdefault("variants", {})[mode] = pl[mode]
 
 
 def _gravity(ctx, s):

@@ -19,6 +19,7 @@ ROWS = {
     "iso": ["rho", "P", "tr_eps", "tr_eps_rate", "S", "u_x", "v_x", "boundary_distance_r",
             "tr_eps_lagrangian", "tr_eps_as_thesis", "tr_eps_rate_instantaneous", "S_instantaneous", "u_x_slab",
             "u_x_corrected", "u_x_averaged", "v_x_slab", "v_x_corrected", "v_x_averaged",
+            "tr_eps_rate_window", "S_window", "v_x_window",
             "tr_eps_rate_displacement", "S_displacement", "v_x_displacement",
             "tr_eps_eulerian", "tr_eps_rate_a42", "sigma_xx", "sigma_yy", "sigma_zz"],
     "gravity": ["P_z", "P_t", "u_z_top", "sigma_zz_z", "P_z_slab", "P_t_slab"],

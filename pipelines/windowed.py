@@ -1,6 +1,7 @@
-"""Rates from displacement velocities (issue 11): v, ε̇ and S coarse-grained from each
-particle's displacement over the neighbouring dumps, (X(t₊) − X(t₋))/(t₊ − t₋) (cg.velocity),
-against the walls' motion over the same window.
+"""Rates from time-averaged particle velocities (issue 11): v, ε̇ and S coarse-grained from
+each particle's displacement over the neighbouring dumps, (X(t₊) − X(t₋))/(t₊ − t₋), or from the
+engine's window average over the steps before each dump, [t − W, t] (cg.velocity), against
+the walls' motion over the same window.
 
 The dumped velocity carries the packing's non-affine motion on ~10 ms scales; its average over
 the window [t₋, t₊] (two dump intervals, central difference) keeps the continuum rate.  Like with
@@ -13,7 +14,7 @@ import numpy as np
 
 from cg.fields import coarse_grain
 from cg.grid import Grid
-from cg.velocity import displacement_velocities, neighbours, with_velocities
+from cg.velocity import displacement_velocities, neighbours, window_velocities, with_velocities
 
 from . import metrics as M
 from . import references as ref
@@ -47,32 +48,42 @@ def window_references(wl, t, t_minus, t_plus):
 
 
 def rate_series(read_frames, read_particles, steps, reference, kernel, grid, wl, frac,
-                profile_steps=(), all_steps=None):
-    """Central-region tr ε̇ and S of every frame with displacement velocities, and u-averaged
+                profile_steps=(), all_steps=None, velocity="displacement"):
+    """Central-region tr ε̇ and S of every frame with time-averaged velocities, and averaged
     v_x(x) profiles (averaged coordinates, linear fit, stderr) at ``profile_steps``.
 
+    ``velocity``: ``"displacement"`` (over the neighbouring dumps) or ``"window"`` (the
+    frames' own window averages, cg.velocity.window_velocities).
     ``read_frames(steps)``: frames with contacts; ``read_particles(steps)``: particles only;
     ``all_steps``: the series' steps, whose neighbours give the windows (default ``steps``).
     Returns a dict of arrays (t, t_minus, t_plus, tr_eps_rate, S) and {step: profile}."""
+    if velocity not in ("displacement", "window"):
+        raise ValueError(f"velocity must be 'displacement' or 'window', got {velocity!r}")
     steps = [int(s) for s in steps]
     series = sorted(int(s) for s in (all_steps if all_steps is not None else steps))
-    need = sorted({n for st in steps for n in neighbours(series, st)})
-    pos = {int(fr.step): fr for fr in read_particles(need)}
+    need = (sorted({n for st in steps for n in neighbours(series, st)})
+            if velocity == "displacement" else [])
+    pos = {int(fr.step): fr for fr in read_particles(need)} if need else {}
     j = grid.shape[1] // 2
     x, z = grid.axis(0), grid.axis(2)
     out = {k: [] for k in ("t", "t_minus", "t_plus", "tr_eps_rate", "S")}
     prof = {}
     for fr in read_frames(steps):
-        b, a = neighbours(series, fr.step)
-        fb, fa = pos[b], pos[a]
-        fv = with_velocities(fr, displacement_velocities(fr, fb, fa))
+        if velocity == "window":
+            V, (t_minus, t_plus) = window_velocities(fr)
+            fv = with_velocities(fr, V, "window")
+        else:
+            b, a = neighbours(series, fr.step)
+            fb, fa = pos[b], pos[a]
+            fv = with_velocities(fr, displacement_velocities(fr, fb, fa))
+            t_minus, t_plus = float(fb.time), float(fa.time)
         rows = ref.rows_at_steps(wl, [fr.step])[0]
         c, L = ref.box_center(wl)[rows], ref.box_lengths(wl)[rows]
         mask = M.central_mask(x, z, c[[0, 2]], L[[0, 2]], frac)
         f = coarse_grain(fv, grid, kernel, reference=reference, fields=["strain_rate", "power_density"])
         out["t"].append(float(fr.time))
-        out["t_minus"].append(float(fb.time))
-        out["t_plus"].append(float(fa.time))
+        out["t_minus"].append(t_minus)
+        out["t_plus"].append(t_plus)
         out["tr_eps_rate"].append(float(np.trace(M.region_mean(
             np.asarray(f["strain_rate"][:, j, :], float), mask))))
         out["S"].append(float(M.region_mean(np.asarray(f["power_density"][:, j, :], float), mask)))
@@ -82,5 +93,5 @@ def rate_series(read_frames, read_particles, steps, reference, kernel, grid, wl,
                                boundary="linear", stderr=True)
             prof[int(fr.step)] = {"coord": g.axis(0), "cg": fa_["velocity"][:, 0, 0, 0],
                                   "stderr": fa_["velocity_stderr"][:, 0, 0, 0],
-                                  "window": [float(fb.time), float(fa.time)]}
+                                  "window": [t_minus, t_plus]}
     return {k: np.array(v) for k, v in out.items()}, prof

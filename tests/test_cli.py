@@ -260,7 +260,7 @@ def test_displacement_velocity(tmp_path):
     p1 = (g1["density"][..., None] * np.nan_to_num(g1["velocity"])).sum((0, 1, 2))
     assert m1["velocity_window"] == meta["velocity_window"]
     assert p1 / g1["density"].sum() == pytest.approx(p / f["density"].sum(), rel=3e-3)
-    assert run_fields(tmp_path / "x", "--velocity", "window") == 2
+    assert run_fields(tmp_path / "x", "--velocity", "window") == 2      # no window columns
 
 
 def test_derived_fields_through_the_cli(tmp_path):

@@ -65,3 +65,15 @@ def test_promote_swaps_in_the_like_with_like_rows():
     assert "averaged coordinates" in m["u_x"]["label"] and "u_x_averaged" not in m
     assert m["u_x_slab"] == {"mean_abs": 0.1}
     assert m["S"] == {"mean_abs": 0.2} and "S_instantaneous" not in m     # nothing to swap in
+
+
+def test_promote_prefers_the_window_velocities_and_names_the_window():
+    from pipelines.analysis import promote
+
+    m = {"S": {"mean_abs": 0.2}, "S_window": {"mean_abs": 0.05, "window_s": 0.02},
+         "S_displacement": {"mean_abs": 0.08, "window_s": 0.08}}
+    promote(m)
+    assert m["S"]["promoted_from"] == "S_window" and m["S"]["mean_abs"] == 0.05
+    assert "window 20 ms" in m["S"]["label"]
+    assert m["S_instantaneous"] == {"mean_abs": 0.2}
+    assert m["S_displacement"] == {"mean_abs": 0.08, "window_s": 0.08}     # kept beside, as is

@@ -291,15 +291,19 @@ def test_iso_smoke(work):
     assert bd["plain_value"] == mm["u_x_slab"]["boundary_distance_r"]
     comp = {c["quantity"]: c for c in m["comparison"]}
     assert {"u_x_slab", "tr_eps_as_thesis", "tr_eps_rate_instantaneous"} <= set(comp)
-    assert "displacement velocities" in comp["tr_eps_rate"]["label"]
-    # rates from displacement velocities over two dump intervals (measured: tr ε̇ 13 %, S 15 %,
-    # v_x 165 %, against 47 %, 45 %, 334 % from the dumped velocities on the slab)
-    for key, old, b in (("tr_eps_rate", "tr_eps_rate_instantaneous", 0.2),
-                        ("S", "S_instantaneous", 0.23), ("v_x", "v_x_slab", 2.5)):
-        e = mm[key]
-        assert e["promoted_from"].endswith("_displacement"), key
+    assert "window-averaged velocities" in comp["tr_eps_rate"]["label"]
+    assert "(window 8 ms)" in comp["tr_eps_rate"]["label"]
+    # rates from the engine's window averages (fix ave/atom over the 160 steps = 8 ms before
+    # each dump; measured: tr ε̇ 23.4 %, S 22.7 %, v_x 47 %) and from displacement velocities
+    # over two dump intervals (16 ms; tr ε̇ 13 %, S 15 %, v_x 165 %), against 47 %, 45 %, 334 %
+    # from the dumped velocities on the slab
+    for key, old, b, bd in (("tr_eps_rate", "tr_eps_rate_instantaneous", 0.35, 0.2),
+                            ("S", "S_instantaneous", 0.34, 0.23), ("v_x", "v_x_slab", 0.7, 2.5)):
+        e, d = mm[key], mm[f"{key}_displacement"]
+        assert e["promoted_from"] == f"{key}_window", key
         assert e["n"] >= 5 and e["mean_abs"] < b and e["mean_abs"] < 0.6 * mm[old]["mean_abs"], key
-    assert mm["tr_eps_rate"]["window_s"] == pytest.approx(2 * 160 * 5e-5)
+        assert d["n"] >= 5 and d["mean_abs"] < bd and d["mean_abs"] < 0.6 * mm[old]["mean_abs"], key
+        assert e["window_s"] == pytest.approx(160 * 5e-5) and d["window_s"] == pytest.approx(2 * 160 * 5e-5)
     # how quasi-static (measured: I up to 2.0e-3, KE up to 0.84 % of the walls' 46.9 J)
     q = mm["quasi_static"]
     assert 5e-4 < q["inertial_number_max"] < 5e-3 and q["inertial_number_median"] <= q["inertial_number_max"]

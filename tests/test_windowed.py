@@ -5,7 +5,8 @@ import pytest
 import cg
 from cg.frame import FrameError
 from cg.kernel import Gaussian
-from cg.velocity import check_mode, displacement_velocities, neighbours, with_velocities
+from cg.velocity import (check_mode, displacement_velocities, neighbours, window_velocities,
+                         with_velocities)
 from cg.validation import walled_lattice
 from pipelines import windowed
 
@@ -53,7 +54,8 @@ def test_displacement_velocity_is_the_window_mean():
     with pytest.raises(ValueError, match="two frames"):
         neighbours([3], 3)
     with pytest.raises(ValueError, match="velocity must be"):
-        check_mode("window")
+        check_mode("windowed")
+    assert check_mode("Window") == "window"
     few = cg.Frame(positions=other.positions[:10], velocities=other.velocities[:10],
                    radii=other.radii[:10], masses=other.masses[:10], ids=other.ids[:10] + 10 ** 6,
                    time=1.0, step=2, source="later.dump")
@@ -87,3 +89,98 @@ def test_rate_series_recovers_the_affine_rate_under_velocity_noise():
     f = cg.coarse_grain(frames[1], grid, Gaussian(1.5), fields=["strain_rate"])
     tr = np.trace(f["strain_rate"][8, 1, 8])
     assert abs(tr - exact) > 10 * abs(exact) * 2e-3
+
+
+WIN = __import__("pathlib").Path(__file__).parent / "data" / "liggghts" / "window_small" / "post"
+
+
+def test_liggghts_window_columns_are_the_mean_velocity_over_the_window():
+    """fix ave/atom's mean of v over the 80 steps before step 800 is the displacement over
+    those steps divided by 4 ms, to O(Δt) (measured 0.41 % rms); the dumped velocity is not."""
+    from cg import io
+
+    f0, f720, f800 = io.iter_frames(str(WIN / "part.*.dump"), dt=5e-5)
+    assert f0.meta["velocity_window_s"] == 0.0 and f800.meta["velocity_window_s"] == pytest.approx(0.004)
+    V, win = window_velocities(f800)
+    assert win == pytest.approx([0.036, 0.04])
+    D = (f800.positions - f720.positions) / 0.004            # same id order (sorted dumps)
+    assert np.array_equal(f720.ids, f800.ids)
+    rms = lambda a: np.sqrt(np.mean(a ** 2))                 # noqa: E731
+    assert rms(V - D) < 0.01 * rms(D)
+    assert rms(f800.velocities - D) > 0.1 * rms(D)
+    assert "atom_extra" not in f800.meta                       # the columns were recognised
+    with pytest.raises(FrameError, match=r"part\.0\.dump: step 0: the velocity window had not filled"):
+        window_velocities(f0)
+    bare = cg.Frame(positions=f0.positions, velocities=f0.velocities, radii=f0.radii,
+                    masses=f0.masses, source="old.dump")
+    with pytest.raises(FrameError, match=r"old\.dump: velocity 'window' needs window-averaged"):
+        window_velocities(bare)
+
+
+def test_liggghts_window_columns_must_come_together(tmp_path):
+    from cg import io
+    from cg.io import DumpError
+
+    lines = (WIN / "part.800.dump").read_text().splitlines()
+    hdr = lines.index(next(l for l in lines if l.startswith("ITEM: ATOMS")))
+    cut = [l for l in lines]
+    cut[hdr] = cut[hdr].replace(" v_vwin_t", "")
+    cut[hdr + 1:] = [" ".join(r.split()[:-1]) for r in cut[hdr + 1:]]
+    (tmp_path / "part.800.dump").write_text("\n".join(cut) + "\n")
+    with pytest.raises(DumpError, match=r"part\.800\.dump: step 800: missing column 'v_vwin_t'"):
+        next(io.iter_frames(str(tmp_path / "part.800.dump")))
+    rows = [r.split() for r in lines[hdr + 1:]]
+    rows[5][-1] = "0.008"
+    (tmp_path / "p2.dump").write_text("\n".join(lines[:hdr + 1] + [" ".join(r) for r in rows]) + "\n")
+    with pytest.raises(DumpError, match=r"p2\.dump: step 800: column 'v_vwin_t' differs"):
+        next(io.iter_frames(str(tmp_path / "p2.dump")))
+
+
+def test_cli_velocity_window(tmp_path, capsys):
+    """cg fields --velocity window: the field's mass-weighted mean velocity is that of the
+    window columns, and the window is recorded; step 0 (not filled) is one error line."""
+    from cg import io
+    from cg.cli import main
+    from cg.vtk import read_npz
+
+    args = ["fields", "--dt", "5e-5", "-q", "--fields", "density,velocity", "--grid", "box",
+            "--pad", "3R", "--velocity", "window"]
+    assert main([*args, "--particles", str(WIN / "part.800.dump"), "-o", str(tmp_path / "w")]) == 0
+    grid, f, meta = read_npz(tmp_path / "w" / "cg_00000.npz")
+    assert meta["velocity"] == "window" and meta["velocity_window"] == pytest.approx([0.036, 0.04])
+    assert meta["options"] == {"velocity": "window"}
+    fr = next(io.iter_frames(str(WIN / "part.800.dump"), dt=5e-5))
+    Vw = fr.meta["window_velocities"]
+    p = (f["density"][..., None] * np.nan_to_num(f["velocity"])).sum((0, 1, 2)) / f["density"].sum()
+    want = (fr.masses[:, None] * Vw).sum(0) / fr.masses.sum()
+    assert p == pytest.approx(want, rel=2e-3)
+    inst = (fr.masses[:, None] * fr.velocities).sum(0) / fr.masses.sum()
+    assert np.abs(p - inst).max() > 0.05 * np.abs(want).max()
+    capsys.readouterr()
+    assert main([*args, "--particles", str(WIN / "part.0.dump"), "-o", str(tmp_path / "z")]) == 2
+    err = capsys.readouterr().err
+    assert "part.0.dump" in err and "had not filled" in err and err.count("error") == 1
+
+
+def test_rate_series_from_window_velocities():
+    """With window velocities A X(t) (exact affine) and noisy dumped ones, the rate series is the
+    affine rate and each window is [t − W, t]; no neighbouring frames are read."""
+    frames, ref, log = _series()
+    W = 0.25
+    for fr in frames:
+        fr.meta["window_velocities"] = fr.positions @ np.linalg.solve((np.eye(3) + A * fr.time).T, A.T)
+        fr.meta["velocity_window_s"] = W
+    grid = cg.Grid.slab(np.full(3, 6.0), 0.75, n=16)
+    by_step = {f.step: f for f in frames}
+    read = lambda steps: [by_step[s] for s in steps]                       # noqa: E731
+    asked = []
+    rs, prof = windowed.rate_series(read, lambda s: asked.append(list(s)) or read(s), [1], ref,
+                                    Gaussian(1.5), grid, log, 0.3, profile_steps=[1],
+                                    all_steps=[0, 1, 2], velocity="window")
+    assert asked == []
+    assert rs["t_minus"][0] == pytest.approx(0.25) and rs["t_plus"][0] == pytest.approx(0.5)
+    exact = np.trace(A @ np.linalg.inv(np.eye(3) + 0.5 * A))
+    assert rs["tr_eps_rate"][0] == pytest.approx(exact, rel=2e-3)
+    assert prof[1]["window"] == pytest.approx([0.25, 0.5])
+    with pytest.raises(ValueError, match="velocity must be"):
+        windowed.rate_series(read, read, [1], ref, Gaussian(1.5), grid, log, 0.3, velocity="x")

@@ -379,3 +379,17 @@ def test_live_cubic_iso_run(tmp_path):
     assert rel(s + last.meta["yade_lw_wall_term"], last.meta["yade_getstress"]) < 1e-6
     assert np.allclose(-np.diag(s), p_hertz, rtol=2e-3)
     assert time.time() - t0 < 30
+
+
+def test_window_velocities_in_a_frame(tmp_path):
+    """vel_window + velocity_window_s (sims/yade/common.py) reach the frame's meta; one without
+    the other, or a negative length, is refused naming the file."""
+    n = len(np.load(FRAME)["ids"])
+    V = np.random.default_rng(1).normal(size=(n, 3))
+    fr = Y.read_frame(_copy_frame(tmp_path, 800, vel_window=V, velocity_window_s=np.array(0.02)))
+    np.testing.assert_array_equal(fr.meta["window_velocities"], V)
+    assert fr.meta["velocity_window_s"] == 0.02
+    _raises(_bad(tmp_path, vel_window=V), r"has 'vel_window' but not 'velocity_window_s'")
+    _raises(_bad(tmp_path, velocity_window_s=np.array(0.02)), r"has 'velocity_window_s' but not 'vel_window'")
+    _raises(_bad(tmp_path, vel_window=V, velocity_window_s=np.array(-1.0)), r"velocity_window_s is -1")
+    _raises(_bad(tmp_path, vel_window=V[:5], velocity_window_s=np.array(0.02)), r"'vel_window' has shape")

@@ -805,6 +805,10 @@ def _as_wall_log(wall_log):
 _POS_SETS = (("x", "y", "z"), ("xu", "yu", "zu"), ("xs", "ys", "zs"), ("xsu", "ysu", "zsu"))
 _VEC_META = {"atom_forces": ("fx", "fy", "fz"), "atom_omegas": ("omegax", "omegay", "omegaz"),
              "atom_torques": ("tqx", "tqy", "tqz")}
+#: window-averaged velocities (sims/liggghts/inc/dumps.in: fix vwin all ave/atom 1 W N vx vy vz)
+#: and the window's length in seconds (atom-style variable vwin_t, 0 before the window filled)
+_WINDOW_V = ("f_vwin[1]", "f_vwin[2]", "f_vwin[3]")
+_WINDOW_T = "v_vwin_t"
 
 
 def _colindex(h: _Header) -> dict:
@@ -915,6 +919,17 @@ def _particles(h: _Header, data: np.ndarray):
         if all(n in idx for n in names3):
             meta[key] = np.column_stack([data[:, idx[n]] for n in names3])
             used.update(names3)
+    if any(n in idx for n in _WINDOW_V) or _WINDOW_T in idx:
+        meta["window_velocities"] = np.column_stack(need(*_WINDOW_V, why=" (window velocities)"))
+        wt, = need(_WINDOW_T, why=" (the length of the velocity window)")
+        if wt.size and np.ptp(wt) > 1e-9 * max(abs(float(wt.max())), 1e-300):
+            raise DumpError(f"{p}: step {h.step}: column {_WINDOW_T!r} differs between particles "
+                            f"({float(wt.min())!r} to {float(wt.max())!r} s): one window per dump")
+        meta["velocity_window_s"] = float(wt[0]) if wt.size else 0.0
+        if meta["velocity_window_s"] < 0:
+            raise DumpError(f"{p}: step {h.step}: column {_WINDOW_T!r} holds a negative window "
+                            f"({meta['velocity_window_s']!r} s)")
+        used.update(_WINDOW_V + (_WINDOW_T,))
     if "type" in idx:
         meta["atom_types"] = _integral(data[:, idx["type"]], p, "atom type", h.data_line)
         used.add("type")

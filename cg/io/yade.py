@@ -91,6 +91,8 @@ _OPTIONAL = {
     "periodic": ((3,), "?"), "yade_getstress": ((3, 3), "f"),
     "yade_lw_contact_point": ((3, 3), "f"), "yade_lw_wall_term": ((3, 3), "f"),
     "walls_pos": ((6, 3), "f"), "walls_vel": ((6, 3), "f"), "walls_force": ((6, 3), "f"),
+    # mean velocity over the window [t - velocity_window_s, t] (cg fields --velocity window)
+    "vel_window": (("n", 3), "f"), "velocity_window_s": ((), "f"),
 }
 _BRANCH_RTOL = 1e-9
 #: what reading a damaged archive member can raise (zipfile, zlib, numpy's .npy header parser)
@@ -314,6 +316,15 @@ def _read(path, dt, log) -> Frame:
     for k in ("yade_getstress", "yade_lw_contact_point", "yade_lw_wall_term", "force", "cell"):
         if k in a:
             meta[k] = a[k]
+    if ("vel_window" in a) != ("velocity_window_s" in a):
+        have, miss = ("vel_window", "velocity_window_s")[::1 if "vel_window" in a else -1]
+        raise DumpError(f"{path}: has {have!r} but not {miss!r} (window velocities need both)")
+    if "vel_window" in a:
+        W = float(a["velocity_window_s"])
+        if not (np.isfinite(W) and W >= 0):
+            raise DumpError(f"{path}: velocity_window_s is {W!r}, expected a length >= 0 s")
+        meta["window_velocities"] = a["vel_window"]
+        meta["velocity_window_s"] = W
     if dt is not None:
         time = step * float(dt)
         meta["dt"] = float(dt)

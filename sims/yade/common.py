@@ -256,6 +256,10 @@ class Run:
         self.post = os.path.join(outdir, "post")
         os.makedirs(self.post, exist_ok=True)
         self.dumpevery, self.wallevery = int(dumpevery), int(wallevery)
+        # window of the time-averaged velocity of each dump (as LIGGGHTS' fix ave/atom in
+        # sims/liggghts/inc/dumps.in): the displacement over the VWIN steps before the dump
+        self.vwin = max(1, min(par("VWIN", 400), self.dumpevery))
+        self.xwin = None
         self.control, self.extra = control, extra
         self.dumps = dumps
         self.wallfix = (WALLMODE == "python") if wallfix is None else wallfix
@@ -298,8 +302,19 @@ class Run:
                 row += ["%.17g" % v for v in (*st.pos, *st.vel, *f)]
             self.wlog.write(" ".join(row) + "\n")
         if self.dumps and n % self.dumpevery == 0:
-            export_frame(os.path.join(self.post, f"frame_{n}.npz"))
+            extra = {"velocity_window_s": np.array(0.0)}
+            if self.xwin is not None and self.xwin[0] == n - self.vwin:
+                ids, x0 = self.xwin[1], self.xwin[2]
+                x1 = np.array([_v(O.bodies[int(i)].state.pos) for i in ids], dtype=float).reshape(-1, 3)
+                extra = {"vel_window_ids": ids, "vel_window": (x1 - x0) / (self.vwin * O.dt),
+                         "velocity_window_s": np.array(self.vwin * O.dt)}
+            export_frame(os.path.join(self.post, f"frame_{n}.npz"), extra)
             self.nframes += 1
+            self.xwin = None
+        if self.dumps and (n + self.vwin) % self.dumpevery == 0:
+            sph = [b for b in O.bodies if b is not None and isinstance(b.shape, Sphere)]
+            self.xwin = (n, np.array([b.id for b in sph], dtype=np.int64),
+                         np.array([_v(b.state.pos) for b in sph], dtype=float).reshape(-1, 3))
         if self.extra is not None:
             self.extra(self)
 
@@ -421,8 +436,17 @@ def frame_arrays():
     return out
 
 
-def export_frame(path):
-    np.savez_compressed(path, **frame_arrays())
+def export_frame(path, extra=None):
+    arrays = frame_arrays()
+    if extra and "vel_window" in extra:
+        # in the frame's particle order (bodies created or erased during the window: refused)
+        wid = extra.pop("vel_window_ids")
+        if not np.array_equal(wid, arrays["ids"]):
+            raise RuntimeError(f"{path}: the spheres changed during the velocity window")
+    arrays.update(extra or {})
+    if "velocity_window_s" in arrays and "vel_window" not in arrays:   # not filled: length 0
+        arrays["vel_window"] = np.zeros_like(arrays["vel"])
+    np.savez_compressed(path, **arrays)
 
 
 def kinetic_energy():
@@ -436,6 +460,8 @@ def write_sim_params(post):
     rows = [("engine", "yade"), ("dt", "%.17g" % O.dt), ("gravity", "%.17g" % PARAMS.get("G", 0.0)),
             ("youngs_modulus_particle", E_PART), ("youngs_modulus_wall", E_WALL),
             ("poisson_ratio", NU), ("restitution", E_REST), ("friction", 0.0)]
+    if _RUN is not None and _RUN.dumps:
+        rows.append(("velocity_window_steps", _RUN.vwin))
     if "TPROBE" in PARAMS:
         rows += [("probe_start", PARAMS["TPROBE"]), ("probe_force", PARAMS.get("FTOUCH", 0.1))]
     with open(os.path.join(post, "sim_params.txt"), "w") as f:
