@@ -318,6 +318,12 @@ PROMOTIONS = (
      "P_CG(z_probe), walls' domain and renormalised sums, vs Eq. (15) at the end"),
     ("tr_eps", "tr_eps_lagrangian", "tr_eps_as_thesis",
      "det F − 1 (Lagrangian, F = ∂x/∂X) vs ΔV/V0 (Eq. 7): like with like"),
+    ("eps_xx", "eps_xx_sample", "eps_xx_as_thesis",
+     "ε_xx (Lagrangian) averaged over the whole sample vs (L−L0)/L0: like with like in region too"),
+    ("eps_yy", "eps_yy_sample", "eps_yy_as_thesis",
+     "ε_yy (Lagrangian) averaged over the whole sample vs (L−L0)/L0: like with like in region too"),
+    ("eps_zz", "eps_zz_sample", "eps_zz_as_thesis",
+     "ε_zz (Lagrangian) averaged over the whole sample vs (L−L0)/L0: like with like in region too"),
     ("eps_xx", "eps_xx_lagrangian", "eps_xx_as_thesis",
      "ε_xx (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like"),
     ("eps_yy", "eps_yy_lagrangian", "eps_yy_as_thesis",
@@ -604,18 +610,54 @@ def _triax(ctx, s):
         from . import nearwall
 
         c0, L0 = ref.box_center(ctx.wall_log)[0], ref.box_lengths(ctx.wall_log)[0]
-        _, _, F, E = nearwall.lagrangian_series(ctx.read_frames(list(map(int, s.step))),
-                                                ctx.reference, ctx.kernel, ctx.grid, c0, L0,
+        frames = list(ctx.read_frames(list(map(int, s.step))))
+        _, _, F, E = nearwall.lagrangian_series(frames, ctx.reference, ctx.kernel, ctx.grid, c0, L0,
                                                 REGION_FRAC)
         for i, c in enumerate("xyz"):
             m[f"eps_{c}{c}_lagrangian"] = M.series_error(t, E[:, i, i], R["eps_ii"][:, i], t_from, t_to)
         m["tr_eps_lagrangian"] = M.series_error(t, np.linalg.det(F) - 1.0, R["tr_eps"], t_from, t_to)
         s.avg["F_lagrangian"], s.avg["eps_lagrangian"] = F, E
+        _triax_sample(ctx, s, m, frames, R, t_from, t_to, c0, L0)
         promote(m)
     info = {"phases": ph, "window": [t_from, t_to]}
     plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx), "window": (t_from, t_to),
             "sigma": s.avg["sigma"], "eps": s.avg["eps"]}
     return m, info, plot
+
+
+def _triax_sample(ctx, s, m, frames, R, t_from, t_to, c0, L0):
+    """ε_ii averaged over the whole sample (Lagrangian) against (L − L0)/L0, and the run's own
+    non-uniformity: the particles' best affine strain in the central region against the walls'."""
+    from . import nearwall
+
+    t = s.time
+    b = np.stack([c0 - 0.5 * L0, c0 + 0.5 * L0], -1)          # the walls at the reference step
+    _, _, Es = nearwall.sample_strain_series(frames, ctx.reference, ctx.kernel, ctx.grid.spacing[0], b)
+    s.avg["eps_sample"] = Es
+    for i, c in enumerate("xyz"):
+        e = M.series_error(t, Es[:, i, i], R["eps_ii"][:, i], t_from, t_to)
+        e["note"] = ("sym(∂u/∂X) averaged over the whole sample (walls' domain, linear fit up to "
+                     "the walls) vs (L−L0)/L0: the same region as the walls' strain")
+        m[f"eps_{c}{c}_sample"] = e
+    # the run, not the CG: how far the central region's own deformation is from the walls'
+    win = np.flatnonzero(M.window(t, t_from, t_to))
+    if win.size:
+        k = int(win[-1])
+        h = 0.5 * REGION_FRAC * L0
+        y_half = 0.5 * ctx.grid.shape[1] * ctx.grid.spacing[1] + ctx.kernel.width
+        slab = np.array([[c0[0] - h[0], c0[0] + h[0]], [c0[1] - y_half, c0[1] + y_half],
+                         [c0[2] - h[2], c0[2] + h[2]]])
+        ew = R["eps_ii"][k]
+        rel = {}
+        for name, region in (("central_slab", slab), ("whole_sample", None)):
+            e, n = nearwall.particle_affine_strain(frames[k], ctx.reference, region)
+            rel[name] = {"eps_ii": e.tolist(), "relative_to_walls": (e / ew - 1.0).tolist(), "n": n}
+        m["heterogeneity"] = {
+            "t": float(t[k]), "walls_eps_ii": ew.tolist(), **rel,
+            "note": ("the particles' own best affine fit of U (least squares, no kernel) where the "
+                     "slab grid's central region sees them, and over every particle, against the "
+                     "walls' (L−L0)/L0: a central region that deforms unlike the whole sample "
+                     "makes the central-region rows differ from the walls whatever the CG")}
 
 
 def shear_phases(shear_log, rtol=1e-6):

@@ -112,3 +112,38 @@ def lagrangian_series(frames, reference, kernel, grid, c0, L0, frac):
         F.append(M.region_mean(np.asarray(f["deformation_gradient"][:, j, :], float), mask))
         E.append(M.region_mean(np.asarray(f["strain"][:, j, :], float), mask))
     return np.array(steps), np.array(times), np.array(F), np.array(E)
+
+
+def sample_strain_series(frames, reference, kernel, spacing, bounds=None):
+    """(steps, times, eps (n, 3, 3)): the Lagrangian strain sym(∂u/∂X) averaged over the
+    whole sample (a 3-D grid over the reference walls' box, voxel ``spacing``; the walls'
+    domain with ``boundary='linear'``, so voxels up to the walls carry the field), the like
+    of (L − L0)/L0 in region as well as in description: a central region of a sample that
+    deforms non-uniformly is not what the walls measure.  ``bounds``: the reference walls'
+    planes ((3, 2); default: the reference frame's wall-log row)."""
+    b = wall_bounds(reference) if bounds is None else np.asarray(bounds, float).reshape(3, 2)
+    grid = Grid.box(b, spacing)
+    dom = tuple(float(v) for v in b.reshape(-1))
+    steps, times, E = [], [], []
+    for fr in frames:
+        f = coarse_grain(fr, grid, kernel, reference=reference, fields=["strain"],
+                         description="lagrangian", domain=dom, boundary="linear")
+        inside = np.asarray(f["mask"], bool)
+        steps.append(int(fr.step))
+        times.append(float(fr.time))
+        E.append(np.asarray(f["strain"], float)[inside].mean(0))
+    return np.array(steps), np.array(times), np.array(E)
+
+
+def particle_affine_strain(frame, reference, region=None):
+    """ε_ii of the best affine fit U ≈ E X + c of the particles' own displacements (least
+    squares, no kernel), over the particles whose reference positions X lie in ``region``
+    ((3, 2) bounds; all particles without it): a measure of the run, not of the CG — how
+    much a region's deformation differs from the walls'."""
+    U = frame.displacements(reference)
+    X = frame.positions - U
+    m = np.ones(len(X), bool) if region is None else np.all(
+        (X >= np.asarray(region)[:, 0]) & (X <= np.asarray(region)[:, 1]), axis=1)
+    A = np.c_[X[m] - X[m].mean(0), np.ones(int(m.sum()))]
+    G = np.linalg.lstsq(A, U[m], rcond=None)[0][:3].T        # G_ij = ∂U_i/∂X_j
+    return np.diag(0.5 * (G + G.T)), int(m.sum())

@@ -25,7 +25,8 @@ ROWS = {
     "gravity": ["P_z", "P_t", "u_z_top", "sigma_zz_z", "P_z_slab", "P_t_slab"],
     # (triax tr ε crosses zero, so its relative error is meaningless: metrics.json only;
     #  shear S: the wall power is tiny and S_CG is noise, metrics.json only)
-    "triax": ["eps_xx", "eps_yy", "eps_zz", "eps_xx_lagrangian", "eps_yy_lagrangian",
+    "triax": ["eps_xx", "eps_yy", "eps_zz", "eps_xx_sample", "eps_yy_sample", "eps_zz_sample",
+              "eps_xx_lagrangian", "eps_yy_lagrangian",
               "eps_zz_lagrangian", "eps_xx_as_thesis", "eps_yy_as_thesis", "eps_zz_as_thesis",
               "eps_xx_eulerian", "eps_yy_eulerian",
               "eps_zz_eulerian", "P", "sigma_xx", "sigma_yy", "sigma_zz"],
@@ -273,6 +274,17 @@ def _details(spec, m, r):
                          f"settling released ({q['potential_released_J']:.4g} J)")
         if parts:
             L.append("- How quasi-static: " + "; ".join(parts) + " (`quasi_static` in metrics.json).")
+    h = m.get("heterogeneity")
+    if h:
+        pct = lambda v: ", ".join(f"{100 * x:+.1f} %" for x in v)          # noqa: E731
+        L.append(f"- How uniform the run is (the particles' own best affine strain, no kernel, at "
+                 f"t = {h['t']:.4g} s, against the walls' ε_xx, ε_yy, ε_zz): the central region "
+                 f"the slab grid sees ({h['central_slab']['n']} particles) "
+                 f"{pct(h['central_slab']['relative_to_walls'])}; the whole sample "
+                 f"{pct(h['whole_sample']['relative_to_walls'])}. The central-region rows "
+                 "(`eps_ii_lagrangian`, `eps_ii_as_thesis`) inherit the first, whatever the CG; "
+                 "`eps_ii_sample` compares the same region as the walls (`heterogeneity` in "
+                 "metrics.json).")
     if spec.kind == "iso":
         for k in ("u_x", "v_x"):
             if k in m:

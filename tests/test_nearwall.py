@@ -77,3 +77,39 @@ def test_promote_prefers_the_window_velocities_and_names_the_window():
     assert "window 20 ms" in m["S"]["label"]
     assert m["S_instantaneous"] == {"mean_abs": 0.2}
     assert m["S_displacement"] == {"mean_abs": 0.08, "window_s": 0.08}     # kept beside, as is
+
+
+def _with_walls(frame, hi):
+    import dataclasses
+
+    w = {"time": 0.0, "step": 0.0}
+    for a, ax in enumerate("xyz"):
+        w[f"{ax}lo_{ax}"], w[f"{ax}hi_{ax}"] = 0.0, float(hi[a])
+    return dataclasses.replace(frame, walls=w)
+
+
+def test_sample_strain_series_is_the_affine_strain_up_to_the_walls():
+    """Affine motion: the whole-sample mean of sym(∂u/∂X), walls' domain and linear fit, is A
+    (every voxel up to the walls is exact; without the fit the voxels at the walls are not)."""
+    fr, ref, hi, k, grid = _setup()
+    ref = _with_walls(ref, np.full(3, 12.0))
+    steps, times, E = nearwall.sample_strain_series([fr], ref, k, 0.75)
+    np.testing.assert_allclose(E[0], A, atol=1e-10)
+    g = cg.Grid.box(nearwall.wall_bounds(ref), 0.75)
+    plain = cg.coarse_grain(fr, g, k, reference=ref, fields=["strain"], description="lagrangian")
+    assert np.abs(np.nanmean(plain["strain"], axis=(0, 1, 2)) - A).max() > 1e-3
+
+
+def test_particle_affine_strain_of_a_region():
+    """U_y = a y for x < 6, b y beyond: a region's fit gives its own rate, the whole the mean."""
+    fr, ref, hi, k, grid = _setup()
+    X = ref.positions
+    a, b = -0.01, -0.03
+    U = np.zeros_like(X)
+    U[:, 1] = np.where(X[:, 0] < 6, a, b) * X[:, 1]
+    moved = cg.Frame(positions=X + U, velocities=ref.velocities, radii=ref.radii,
+                     masses=ref.masses)
+    e_left, n_left = nearwall.particle_affine_strain(moved, ref, [[0, 5.9], [0, 12], [0, 12]])
+    assert e_left[1] == pytest.approx(a, abs=1e-12) and n_left == 12 ** 3 // 2
+    e_all, n_all = nearwall.particle_affine_strain(moved, ref)
+    assert e_all[1] == pytest.approx(0.5 * (a + b), abs=2e-4) and n_all == 12 ** 3

@@ -404,11 +404,20 @@ def test_triax_smoke(work):
     assert mm["eps_zz_eulerian"]["mean_abs"] < 0.02
     assert mm["eps_xx"]["mean_abs"] < 0.17
     assert mm["P"]["mean_abs"] < 0.09
-    # the rows are the Lagrangian ε_ii against the same (L − L0)/L0 (measured: 7.6 %, 5.8 %,
-    # 7.9 %); the Eulerian CG strain against it, as the thesis did, stays beside them
-    for c in "xyz":
-        assert mm[f"eps_{c}{c}"]["promoted_from"] == f"eps_{c}{c}_lagrangian"
-        assert mm[f"eps_{c}{c}"]["n"] >= 20 and mm[f"eps_{c}{c}"]["mean_abs"] < 0.12, c
+    # the rows are the Lagrangian ε_ii averaged over the whole sample against (L − L0)/L0
+    # (measured at this size, 300 spheres: 25.0 %, 5.3 %, 8.1 %; at full size 0.6–2.2 %); the
+    # central-region Lagrangian ones (7.6 %, 5.8 %, 7.9 %) and the Eulerian CG strain against
+    # it, as the thesis did, stay beside them
+    for c, b in zip("xyz", (0.35, 0.09, 0.12)):
+        assert mm[f"eps_{c}{c}"]["promoted_from"] == f"eps_{c}{c}_sample"
+        assert mm[f"eps_{c}{c}"]["n"] >= 20 and mm[f"eps_{c}{c}"]["mean_abs"] < b, c
+        assert mm[f"eps_{c}{c}_lagrangian"]["mean_abs"] < 0.12, c
+    # the run's own non-uniformity (measured: the particles of the central slab region
+    # +89 %, +20 %, +46 % from the walls; all particles −1.1 %, +2.5 %, +10.8 %)
+    h = mm["heterogeneity"]
+    assert h["whole_sample"]["n"] == 300 and 0 < h["central_slab"]["n"] < 300
+    assert max(abs(v) for v in h["whole_sample"]["relative_to_walls"]) < 0.2
+    assert max(abs(v) for v in h["central_slab"]["relative_to_walls"]) > 0.1
     assert mm["eps_zz_as_thesis"]["mean_abs"] < 0.12 and mm["eps_xx_as_thesis"]["mean_abs"] < 0.17
     assert mm["eps_zz_as_thesis"]["bias"] > 0   # engineering strain smaller in magnitude than CG's
 
