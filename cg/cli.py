@@ -212,6 +212,12 @@ def _shape3(text):
     return vals
 
 
+def _types(text):
+    from .species import parse_types
+
+    return parse_types(text)
+
+
 def _formats(text):
     names = {"vti": "vti", "npz": "npz", "netcdf": "nc", "nc": "nc"}
     out = []
@@ -539,6 +545,15 @@ def field_options(a, first, kernel, fields, have_reference):
         opts["description"] = a.description
     if a.velocity != "instantaneous":
         opts["velocity"] = a.velocity
+    if a.types is not None:
+        opts["types"] = list(a.types)
+        opts["types_contacts"] = a.types_contacts
+    elif a.types_contacts != "both":
+        raise CLIError("--types-contacts: needs --types")
+    if a.per_type:
+        opts["per_type"] = True
+        if a.types is None:
+            opts["types_contacts"] = a.types_contacts
     return opts or None
 
 
@@ -899,6 +914,15 @@ def make_parser():
                    "average over the steps before each dump (LIGGGHTS fix ave/atom columns "
                    "f_vwin[1..3], v_vwin_t); 'displacement': (X(t+) - X(t-))/(t+ - t-) over the "
                    "neighbouring dumps, their average over that window")
+    f.add_argument("--types", default=None, type=_type(_types),
+                   help="keep the particles of these types only (LIGGGHTS atom type, YADE "
+                   "species), e.g. 1,2, and the contacts among them")
+    f.add_argument("--types-contacts", default="both", type=str.lower, choices=["both", "any"],
+                   help="with --types: contacts with both ends among the types (default) or "
+                   "either end ('any': a contact with another species acts as a wall at its "
+                   "contact point)")
+    f.add_argument("--per-type", action="store_true",
+                   help="also write each type's fields, <field>_type<N> (among --types if given)")
     f.add_argument("--average", action="store_true",
                    help="also write the time average over the frames (basename_mean.vti/.npz): "
                    "MercuryCG's TimeAveragedCG (sums averaged, ratios after, fluctuations about "

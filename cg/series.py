@@ -149,11 +149,30 @@ def compute_frame(spec: SeriesSpec, step: int, frame=None):
     moving = opts.pop("extent", None) == "walls"
     if moving:
         grid = walls_extent(grid, frame, opts.get("coordinates"))
-    if spec.block:
-        f = coarse_grain_blocks(frame, grid, kernel, reference=ref, fields=spec.fields,
-                                block=spec.block, **opts)
+    types, tcont = opts.pop("types", None), opts.pop("types_contacts", "both")
+    per_type = opts.pop("per_type", False)
+
+    def fields_of(fr):
+        if spec.block:
+            return coarse_grain_blocks(fr, grid, kernel, reference=ref, fields=spec.fields,
+                                       block=spec.block, **opts)
+        return coarse_grain(fr, grid, kernel, reference=ref, fields=spec.fields, **opts)
+
+    if types is not None or per_type:
+        from .species import present_types, select_types
+
+        sel = select_types(frame, types, tcont) if types is not None else frame
+        f = fields_of(sel)
+        if per_type:
+            for t in present_types(frame, types):
+                ft = fields_of(select_types(frame, [t], tcont))
+                for name, arr in ft.items():
+                    f[f"{name}_type{t}"] = arr
+            f.meta["per_type"] = present_types(frame, types)
+        if types is not None:
+            f.meta["types"], f.meta["types_contacts"] = list(sel.meta["types"]), tcont
     else:
-        f = coarse_grain(frame, grid, kernel, reference=ref, fields=spec.fields, **opts)
+        f = fields_of(frame)
     if spec.options:
         f.meta["options"] = spec.options
     if vwin is not None:

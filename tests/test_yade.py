@@ -393,3 +393,15 @@ def test_window_velocities_in_a_frame(tmp_path):
     _raises(_bad(tmp_path, velocity_window_s=np.array(0.02)), r"has 'velocity_window_s' but not 'vel_window'")
     _raises(_bad(tmp_path, vel_window=V, velocity_window_s=np.array(-1.0)), r"velocity_window_s is -1")
     _raises(_bad(tmp_path, vel_window=V[:5], velocity_window_s=np.array(0.02)), r"'vel_window' has shape")
+
+
+def test_types_in_a_frame(tmp_path):
+    """The sphere material ids of an export ('types') are the frame's species (--types)."""
+    from cg.species import select_types
+
+    n = len(np.load(FRAME)["ids"])
+    t = np.arange(n) % 2
+    fr = Y.read_frame(_copy_frame(tmp_path, 800, types=t))
+    np.testing.assert_array_equal(fr.meta["atom_types"], t)
+    assert select_types(fr, [1]).n_particles == n // 2
+    _raises(_bad(tmp_path, types=t + 0.5), r"'types' holds a non-integer value")

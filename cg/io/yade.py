@@ -93,6 +93,8 @@ _OPTIONAL = {
     "walls_pos": ((6, 3), "f"), "walls_vel": ((6, 3), "f"), "walls_force": ((6, 3), "f"),
     # mean velocity over the window [t - velocity_window_s, t] (cg fields --velocity window)
     "vel_window": (("n", 3), "f"), "velocity_window_s": ((), "f"),
+    # species (cg fields --types): the sphere's material id
+    "types": (("n",), "i"),
 }
 _BRANCH_RTOL = 1e-9
 #: what reading a damaged archive member can raise (zipfile, zlib, numpy's .npy header parser)
@@ -316,6 +318,8 @@ def _read(path, dt, log) -> Frame:
     for k in ("yade_getstress", "yade_lw_contact_point", "yade_lw_wall_term", "force", "cell"):
         if k in a:
             meta[k] = a[k]
+    if "types" in a:
+        meta["atom_types"] = a["types"]
     if ("vel_window" in a) != ("velocity_window_s" in a):
         have, miss = ("vel_window", "velocity_window_s")[::1 if "vel_window" in a else -1]
         raise DumpError(f"{path}: has {have!r} but not {miss!r} (window velocities need both)")

@@ -349,6 +349,7 @@ def frame_arrays():
     vhalf = np.array([_v(b.state.vel) for b in sph], dtype=float).reshape(-1, 3)
     rad = np.array([b.shape.radius for b in sph], dtype=float)
     mass = np.array([b.state.mass for b in sph], dtype=float)
+    types = np.array([b.material.id for b in sph], dtype=np.int64)      # species: material id
     force = np.array([_v(O.forces.f(b.id)) for b in sph], dtype=float).reshape(-1, 3)
     # YADE's leapfrog velocity is that of the last move (t - dt/2); synchronise it with the
     # positions and forces of this instant: v(t) = v(t - dt/2) + (F/m + g) dt/2
@@ -415,7 +416,7 @@ def frame_arrays():
     out = dict(
         format=np.array(FORMAT), time=np.array(O.iter * O.dt), step=np.array(int(O.iter)),
         dt=np.array(float(O.dt)),
-        ids=ids, pos=pos, vel=vel, vel_leapfrog=vhalf, radius=rad, mass=mass, force=force,
+        ids=ids, pos=pos, vel=vel, vel_leapfrog=vhalf, radius=rad, mass=mass, force=force, types=types,
         box=box, periodic=np.array([periodic] * 3), volume=np.array(float(V)),
         inter_id1=id1[pair], inter_id2=id2[pair],
         inter_force_on_id1=np.ascontiguousarray(-F2[pair]),
