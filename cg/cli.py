@@ -550,6 +550,8 @@ def field_options(a, first, kernel, fields, have_reference):
         opts["types_contacts"] = a.types_contacts
     elif a.types_contacts != "both":
         raise CLIError("--types-contacts: needs --types")
+    if a.compression_positive:
+        opts["compression_positive"] = True
     if a.per_type:
         opts["per_type"] = True
         if a.types is None:
@@ -923,6 +925,9 @@ def make_parser():
                    "contact point)")
     f.add_argument("--per-type", action="store_true",
                    help="also write each type's fields, <field>_type<N> (among --types if given)")
+    f.add_argument("--compression-positive", action="store_true",
+                   help="write stress- and strain-like fields compression-positive (soil "
+                   "mechanics, MercuryCG); see cg/conventions.py for which fields flip")
     f.add_argument("--average", action="store_true",
                    help="also write the time average over the frames (basename_mean.vti/.npz): "
                    "MercuryCG's TimeAveragedCG (sums averaged, ratios after, fluctuations about "

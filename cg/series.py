@@ -149,6 +149,7 @@ def compute_frame(spec: SeriesSpec, step: int, frame=None):
     moving = opts.pop("extent", None) == "walls"
     if moving:
         grid = walls_extent(grid, frame, opts.get("coordinates"))
+    opts.pop("compression_positive", None)          # an output convention (process_frame)
     types, tcont = opts.pop("types", None), opts.pop("types_contacts", "both")
     per_type = opts.pop("per_type", False)
 
@@ -209,7 +210,12 @@ def process_frame(spec: SeriesSpec, index: int, step: int, average: bool = False
 
     frame, f = compute_frame(spec, step)
     w = SeriesWriter(spec.out, spec.basename, formats=tuple(spec.formats), pvd_each_frame=False)
-    w.write(index, frame.time, f.grid, f, f.meta)
+    out = f
+    if (spec.options or {}).get("compression_positive"):
+        from .conventions import compression_positive
+
+        out = compression_positive(f)
+    w.write(index, frame.time, out.grid, out, out.meta)
     if average:
         return index, frame.time, dict(f)
     return index, frame.time
@@ -439,7 +445,12 @@ def _run_series(spec, steps, workers, scheduler, resume, average, progress, dash
         g = spec.grid
         grid = Grid(g["origin"], g["spacing"], g["shape"])
         res = mean.result()
-        meta = {"kind": "time average", "frames": mean.n, **spec.kernel, "grid": g,
+        conv = {}
+        if (spec.options or {}).get("compression_positive"):
+            from .conventions import NAME, compression_positive
+
+            res, conv = compression_positive(res), {"sign_convention": NAME}
+        meta = {"kind": "time average", "frames": mean.n, **spec.kernel, "grid": g, **conv,
                 "source": spec.particles, "steps": [int(s) for s in steps],
                 "options": spec.options, "rules": mean.rules,
                 "std": "<field>_std: population standard deviation over the frames"}
