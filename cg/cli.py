@@ -212,6 +212,12 @@ def _shape3(text):
     return vals
 
 
+def _engine_names():
+    from .io import registry
+
+    return registry.names()
+
+
 def _types(text):
     from .species import parse_types
 
@@ -568,7 +574,9 @@ def cmd_fields(a) -> int:
 
     out = Path(a.output)
     check_output_path(out)
-    engine = a.engine or ("yade" if a.particles.endswith(".npz") else "liggghts")
+    from .io import registry
+
+    engine = a.engine or registry.guess(a.particles)
     for opt, val in (("--particles", a.particles), ("--contacts", a.contacts),
                      ("--walls", a.walls), ("--wall-log", a.wall_log)):
         if val is not None and os.path.isdir(val):
@@ -840,8 +848,8 @@ def make_parser():
     f = sub.add_parser("fields", help="coarse-grain a dump series into VTK (.vti + .pvd) and .npz")
     f.add_argument("--particles", required=True, help="LIGGGHTS dump custom files (glob), e.g. "
                    "'post/part.*.dump', or YADE frame archives 'post/frame_*.npz'")
-    f.add_argument("--engine", choices=["liggghts", "yade"],
-                   help="file format (default: yade for .npz, else liggghts)")
+    f.add_argument("--engine", choices=list(_engine_names()),
+                   help="file format (cg.io.registry; default: yade for .npz, else liggghts)")
     f.add_argument("--contacts", help="dump local of compute pair/gran/local (glob)")
     f.add_argument("--walls", help="dump local of compute wall/gran/local (glob)")
     f.add_argument("--wall-log", help="fix print wall log (attached to frame metadata; its "

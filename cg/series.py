@@ -54,33 +54,26 @@ class SeriesSpec:
 
 
 def iter_spec_frames(spec: SeriesSpec, steps=None, contacts: bool = True):
-    """Frames of the series (lazily), from the engine's own files."""
-    from . import io
+    """Frames of the series (lazily), from the engine's own files (cg.io.registry)."""
+    from .io import registry
 
-    if spec.engine == "yade":
-        return io.yade.iter_frames(spec.particles, dt=spec.dt, steps=steps, wall_log=spec.wall_log)
-    if spec.engine != "liggghts":
-        raise ValueError(f"unknown engine {spec.engine!r} (liggghts or yade)")
-    if not contacts:
-        return io.iter_frames(spec.particles, steps=steps, dt=spec.dt, wall_log=spec.wall_log)
-    return io.iter_frames(spec.particles, spec.contacts, spec.walls, steps=steps, **spec.read_kwargs())
+    r = registry.get(spec.engine)
+    return r.frames(spec.particles, spec.contacts if contacts else None,
+                    spec.walls if contacts else None, steps=steps, **spec.read_kwargs())
 
 
 def list_spec_steps(spec: SeriesSpec):
-    from . import io
+    from .io import registry
 
-    return io.yade.list_steps(spec.particles) if spec.engine == "yade" else io.list_steps(spec.particles)
+    return registry.get(spec.engine).list_steps(spec.particles)
 
 
 def list_spec_step_files(spec: SeriesSpec):
     """``[(step, path, line), ...]`` of every particle frame in file order (``line`` None for
     YADE archives, one frame each)."""
-    from . import io
+    from .io import registry
 
-    if spec.engine == "yade":
-        paths = io.liggghts.expand_paths(spec.particles, "YADE frame files")
-        return [(s, p, None) for s, p in zip(io.yade.list_steps(paths), paths)]
-    return io.liggghts.list_step_files(spec.particles)
+    return registry.get(spec.engine).list_step_files(spec.particles)
 
 
 def kernel_from_dict(d):

@@ -219,6 +219,29 @@ def _windows(ctx):
     return ph
 
 
+#: a lattice that held: its six wall pressures at the end within this fraction of their mean
+LATTICE_SPREAD = 0.03
+
+
+def lattice_check(wl, t_from):
+    """Whether the cubic lattice held (issue 11): the spread (max − min)/mean of the six wall
+    pressures at the end of the run, and the largest spread after ``t_from`` (once the walls
+    press on it); a lattice that buckles unloads its walls unevenly."""
+    p = ref.wall_pressures(wl)
+    tl = np.asarray(wl["time"], float)
+    mean = p.mean(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        spread = (p.max(1) - p.min(1)) / mean
+    late = (tl >= t_from) & (mean > 0)
+    end = float(spread[-1])
+    return {"wall_pressure_spread": end,
+            "wall_pressure_spread_max": float(np.nanmax(spread[late])) if late.any() else None,
+            "wall_pressures_end": p[-1].tolist(), "limit": LATTICE_SPREAD,
+            "held": bool(np.isfinite(end) and end <= LATTICE_SPREAD),
+            "note": "(max − min)/mean of the six wall pressures at the end; the max after the "
+                    "walls start pressing"}
+
+
 def _iso(ctx, s):
     spec = ctx.spec
     ph = _windows(ctx)
@@ -247,6 +270,8 @@ def _iso(ctx, s):
     win = M.window(t, t_from, t_to)
     m["sigma_offdiag_ratio"] = _offdiag_ratio(s.avg["sigma"], win)
     m["eps_offdiag_ratio"] = _offdiag_ratio(s.avg["eps"], win)
+    if spec.sample == "cubic":
+        m["lattice"] = lattice_check(ctx.wall_log, t_from)
 
     # profiles (Figs. 30-32): u_x at compression complete, v_x at the last frame at full speed
     k_u = first_at_or_after(t, t_to)

@@ -36,6 +36,7 @@ class TestSpec:
     window_offset: float = 0.0   # window starts this long after the acceleration phase
     moving_walls: tuple = ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")
     thesis: dict = field(default_factory=dict)
+    liggghts_vars: str = ""      # -var overrides this test always passes to LIGGGHTS (run.sh)
 
 
 def _t(mean, std=None, where="", note=""):
@@ -62,7 +63,10 @@ TESTS = {
         thesis={
             "u_x": _t(0.029, 0.033, "−0.42 < x < 0.42 m"),
             "v_x": _t(0.012, 0.014, "−0.42 < x < 0.42 m"),
-        }),
+        },
+        # no damping in the wall contacts: the moving mesh walls' per-contact velocity carries
+        # round-off that seeds the lattice's buckling (sims/liggghts/inc/materials.in)
+        liggghts_vars="-var E_REST_W 1.0"),
     "gravity": TestSpec(
         "gravity", "gravity", "random", "gravity", "(iii) gravity, random configuration",
         "Grav, R", "A.4.7", moving_walls=(),

@@ -274,6 +274,13 @@ def _details(spec, m, r):
                          f"settling released ({q['potential_released_J']:.4g} J)")
         if parts:
             L.append("- How quasi-static: " + "; ".join(parts) + " (`quasi_static` in metrics.json).")
+    lat = m.get("lattice")
+    if lat:
+        L.append(f"- Did the lattice hold: the six wall pressures at the end spread by "
+                 f"{100 * lat['wall_pressure_spread']:.2g} % of their mean (largest after the walls "
+                 f"start pressing {100 * (lat['wall_pressure_spread_max'] or float('nan')):.2g} %; "
+                 f"limit {100 * lat['limit']:g} %): {'held' if lat['held'] else 'buckled'} "
+                 "(`lattice` in metrics.json).")
     h = m.get("heterogeneity")
     if h:
         pct = lambda v: ", ".join(f"{100 * x:+.1f} %" for x in v)          # noqa: E731

@@ -104,6 +104,8 @@ class PipelineError(RuntimeError):
 # ---------------------------------------------------------------------------------------------
 def sim_settings(spec, size, np_, vars_, engine="liggghts"):
     v = vars_ or ""
+    if engine == "liggghts" and spec.liggghts_vars:
+        v = (spec.liggghts_vars + " " + v).strip()      # the command line's come later and win
     if size == "full" and spec.sim in DUMPEVERY_FULL and "DUMPEVERY" not in v:
         v = (v + f" -var DUMPEVERY {DUMPEVERY_FULL[spec.sim]}").strip()
     if engine == "yade":
@@ -238,8 +240,12 @@ def _stamp(p):
 # ---------------------------------------------------------------------------------------------
 # 2. coarse graining
 # ---------------------------------------------------------------------------------------------
-def _globs(rundir):
+def _globs(rundir, engine="liggghts"):
+    """(particles, contacts, wall contacts, wall log) of a run directory: the files the
+    engine's scripts in sims/ write (YADE archives hold the contacts themselves)."""
     post = rundir / "post"
+    if engine == "yade":
+        return str(post / "frame_*.npz"), None, None, str(post / "walls.txt")
     return (str(post / "part.*.dump"), str(post / "contacts.*.dump"),
             str(post / "wallcontacts.*.dump"), str(post / "walls.txt"))
 
@@ -248,9 +254,7 @@ def list_run_steps(rundir: Path, engine="liggghts"):
     """Dump steps of a run, in order."""
     from cg import io
 
-    if engine == "yade":
-        return io.yade.list_steps(str(rundir / "post" / "frame_*.npz"))
-    return io.list_steps(_globs(rundir)[0])
+    return io.registry.get(engine).list_steps(_globs(rundir, engine)[0])
 
 
 def run_params(rundir: Path) -> dict:
@@ -267,13 +271,10 @@ def iter_run_frames(rundir: Path, steps, engine="liggghts", wall_log=None, conta
     from cg import io
 
     dt = run_params(rundir)["dt"] if dt is None else dt
-    if engine == "yade":
-        return io.yade.iter_frames(str(rundir / "post" / "frame_*.npz"), dt=dt, steps=steps,
-                                   wall_log=wall_log)
-    parts, cont, walls, _ = _globs(rundir)
-    if not contacts:
-        return io.iter_frames(parts, dt=dt, steps=steps, wall_log=wall_log)
-    return io.iter_frames(parts, cont, walls, dt=dt, steps=steps, wall_log=wall_log)
+    parts, cont, walls, _ = _globs(rundir, engine)
+    return io.registry.get(engine).frames(parts, cont if contacts else None,
+                                          walls if contacts else None, dt=dt, steps=steps,
+                                          wall_log=wall_log)
 
 
 def cg_setup(rundir: Path, size, width_d=None, engine="liggghts"):
@@ -311,9 +312,7 @@ def series_spec(rundir: Path, vtkdir: Path, setup):
     from cg.series import SeriesSpec
 
     engine = setup.get("engine", "liggghts")
-    parts, cont, walls, wlog = _globs(rundir)
-    if engine == "yade":
-        parts, cont, walls = str(rundir / "post" / "frame_*.npz"), None, None
+    parts, cont, walls, wlog = _globs(rundir, engine)
     return SeriesSpec(particles=parts, contacts=cont, walls=walls, wall_log=wlog, dt=setup["dt"],
                       reference_step=int(setup["first"].step), kernel=setup["kernel"].as_dict(),
                       grid=setup["grid"].as_dict(), fields=list(WRITE_FIELDS), out=str(vtkdir),

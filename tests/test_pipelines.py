@@ -465,3 +465,41 @@ def test_same_sample_needs_liggghts_sample(tmp_path):
         run("iso", "small", engine="yade", runs=tmp_path, results=tmp_path, same_sample=True)
     with pytest.raises(PipelineError, match="for YADE runs"):
         run("iso", "small", engine="liggghts", runs=tmp_path, results=tmp_path, same_sample=True)
+
+
+def _cube_log(pressures, L=1.0):
+    """A two-row wall log of a cube of edge L whose six walls press with ``pressures`` at the
+    end (row 0: no load)."""
+    rows = []
+    for p in (np.zeros(6), np.asarray(pressures, float)):
+        r = {"time": float(len(rows)), "step": float(len(rows))}
+        for a, ax in enumerate("xyz"):
+            for k, (side, sgn) in enumerate((("lo", 1.0), ("hi", -1.0))):
+                w = f"{ax}{side}"
+                for c in "xyz":
+                    r[f"{w}_{c}"] = (sgn * -0.5 * L) if c == ax else 0.0
+                    r[f"{w}_v{c}"] = 0.0
+                    # the force on the wall points out of the box
+                    r[f"{w}_f{c}"] = (-sgn * p[2 * a + k] * L * L) if c == ax else 0.0
+        rows.append(r)
+    return {key: np.array([r[key] for r in rows]) for key in rows[0]}
+
+
+def test_lattice_check_and_the_cubic_tests_wall_restitution():
+    from pipelines.analysis import LATTICE_SPREAD, lattice_check
+    from pipelines.config import TESTS
+    from pipelines.run import sim_settings
+
+    held = lattice_check(_cube_log([2e5] * 6), 0.5)
+    assert held["held"] and held["wall_pressure_spread"] == pytest.approx(0.0, abs=1e-12)
+    assert held["wall_pressures_end"] == pytest.approx([2e5] * 6)
+    p = [2e5, 2e5, 2e5, 2e5, 2e5, 2e5 * (1 - 2 * LATTICE_SPREAD)]
+    bad = lattice_check(_cube_log(p), 0.5)
+    assert not bad["held"] and bad["wall_pressure_spread"] == pytest.approx(
+        2 * LATTICE_SPREAD / np.mean(np.array(p) / 2e5), rel=1e-9)
+    # the lattice test runs LIGGGHTS without wall damping (the seed of its buckling), the
+    # random ones with it; YADE gets no LIGGGHTS variables
+    s = sim_settings(TESTS["iso-cubic"], "small", 1, "-var DUMPEVERY 160")
+    assert s["vars"].split() == ["-var", "E_REST_W", "1.0", "-var", "DUMPEVERY", "160"]
+    assert "E_REST_W" not in sim_settings(TESTS["iso"], "small", 1, None)["vars"]
+    assert "E_REST_W" not in sim_settings(TESTS["iso-cubic"], "small", 1, None, engine="yade")["vars"]

@@ -17,3 +17,6 @@ from . import yade
 from .yade import iter_frames as iter_yade_frames, read_frame as read_yade_frame
 
 __all__ += ["yade", "iter_yade_frames", "read_yade_frame"]
+from . import registry
+
+__all__ += ["registry"]

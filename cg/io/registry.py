@@ -1,0 +1,81 @@
+"""One registry of the engine readers: ``cg fields --engine``, :mod:`cg.series` and the
+pipelines find a format's reader here, so that a new format is one :func:`register` call.
+
+Every reader has the same three entry points:
+
+* ``frames(particles, contacts=None, walls=None, *, steps=None, dt=None, wall_log=None,
+  **options)``: lazy :class:`cg.Frame` iterator (``contacts``/``walls`` None: particles only,
+  where the format keeps them apart);
+* ``list_steps(particles)``: the frames' steps in file order;
+* ``list_step_files(particles)``: ``[(step, path, line or None), ...]``.
+
+``options`` are the format's own (LIGGGHTS: ``pair_keywords``, ``wall_keywords``); a reader
+ignores the ones it does not know.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Callable, Tuple
+
+from . import liggghts, yade
+
+
+@dataclass(frozen=True)
+class Reader:
+    name: str
+    description: str
+    frames: Callable
+    list_steps: Callable
+    list_step_files: Callable
+    suffixes: Tuple[str, ...] = ()       # particle-file endings that select it by default
+
+
+READERS: dict = {}
+
+
+def register(reader: Reader) -> Reader:
+    READERS[reader.name] = reader
+    return reader
+
+
+def names():
+    return tuple(READERS)
+
+
+def get(name: str) -> Reader:
+    try:
+        return READERS[name]
+    except KeyError:
+        raise ValueError(f"unknown engine {name!r}; known: {', '.join(READERS)}") from None
+
+
+def guess(particles: str, default: str = "liggghts") -> str:
+    """The reader whose suffixes end the particle pattern (else ``default``)."""
+    p = os.fspath(particles)
+    for r in READERS.values():
+        if any(p.endswith(s) for s in r.suffixes):
+            return r.name
+    return default
+
+
+def _liggghts_frames(particles, contacts=None, walls=None, *, steps=None, dt=None, wall_log=None,
+                     pair_keywords=None, wall_keywords=None, **_):
+    return liggghts.iter_frames(particles, contacts, walls, steps=steps, dt=dt, wall_log=wall_log,
+                                pair_keywords=pair_keywords, wall_keywords=wall_keywords)
+
+
+def _yade_frames(particles, contacts=None, walls=None, *, steps=None, dt=None, wall_log=None, **_):
+    return yade.iter_frames(particles, dt=dt, steps=steps, wall_log=wall_log)
+
+
+def _yade_step_files(particles):
+    paths = liggghts.expand_paths(particles, "YADE frame files")
+    return [(s, p, None) for s, p in zip(yade.list_steps(paths), paths)]
+
+
+register(Reader("liggghts", "LIGGGHTS/LAMMPS text dumps: dump custom particles, dump local "
+                "of compute pair/gran/local and wall/gran/local, fix print wall log",
+                _liggghts_frames, liggghts.list_steps, liggghts.list_step_files))
+register(Reader("yade", "YADE frame archives of sims/yade/common.py (frame_<step>.npz)",
+                _yade_frames, yade.list_steps, _yade_step_files, suffixes=(".npz",)))
