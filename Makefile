@@ -16,7 +16,7 @@ RUNS       ?= runs
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
-.PHONY: help deb venv test coverage bench bench-boundary bench-scale iso-test iso-cubic-test gravity-test gravity-cubic-test \
+.PHONY: help deb venv test coverage bench bench-boundary bench-scale bench-e2e iso-test iso-cubic-test gravity-test gravity-cubic-test \
         triax-test shear-test all-tests wheel-test table1 clean
 
 help:
@@ -26,6 +26,7 @@ help:
 	@echo "make wheel-test    loaded, driven wheel on cohesive soil; fields under the wheel"
 	@echo "make bench         field-loop benchmark (103 823 particles, 304 842 contacts, 50^3 grid)"
 	@echo "make bench-scale   frames/s on 1 and 2 Dask workers; 1x, 8x, 27x frame sizes"
+	@echo "make bench-e2e     cg fields end to end from text dumps: start-up, read, loops, write"
 	@echo "make bench-boundary  README's near-wall tables: accuracy and cost of the corrections"
 
 # Debian packages (LIGGGHTS engine, ParaView for the pvpython check); skipped when present
@@ -65,6 +66,10 @@ bench-boundary: venv
 
 bench-scale: venv
 	$(PY) -m cg.bench_scale
+
+# issue 14: cg fields end to end on the bench lattice as LIGGGHTS text dumps (start-up, read, loops, write)
+bench-e2e: venv
+	$(PY) -m cg.bench_e2e
 
 # --- thesis test suite (pipelines/) ------------------------------------------------------
 iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test: deb venv
