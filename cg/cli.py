@@ -212,6 +212,36 @@ def _shape3(text):
     return vals
 
 
+def _pair_columns(text):
+    """'id_i=c_p[1],id_j=c_p[2],dist=c_l[1],fx=c_l[2]+c_l[5],fy=...,fz=...' -> the LAMMPS
+    reader's pair_columns."""
+    d = {}
+    for item in (t.strip() for t in text.split(",") if t.strip()):
+        k, eq, v = item.partition("=")
+        if not eq or not v.strip():
+            raise ValueError(f"expected role=column items, got {item!r}")
+        d[k.strip()] = v.strip()
+    need = ("id_i", "id_j", "fx", "fy", "fz")
+    miss = [k for k in need if k not in d]
+    extra = [k for k in d if k not in need + ("dist",)]
+    if miss or extra:
+        raise ValueError(f"needs id_i, id_j, fx, fy, fz (and optionally dist); "
+                         f"{'missing ' + ', '.join(miss) if miss else 'unknown ' + ', '.join(extra)}")
+    return {"id_i": d["id_i"], "id_j": d["id_j"], "dist": d.get("dist"),
+            "force": [d["fx"], d["fy"], d["fz"]]}
+
+
+def _reader_options(a, engine):
+    opts = {}
+    if a.pair_columns is not None:
+        opts["pair_columns"] = a.pair_columns
+    if a.wall_fixes is not None:
+        opts["wall_fixes"] = [t.strip() for t in a.wall_fixes.split(",") if t.strip()]
+    if opts and engine != "lammps":
+        raise CLIError(f"--{next(iter(opts)).replace('_', '-')}: for --engine lammps")
+    return opts or None
+
+
 def _engine_names():
     from .io import registry
 
@@ -598,7 +628,9 @@ def cmd_fields(a) -> int:
         if ref_step not in set(steps):
             raise CLIError(f"--reference-step: no particle frame at TIMESTEP {ref_step} (the "
                            f"dumps hold {len(steps)} frames: {_list_steps(steps)})")
-    probe = SeriesSpec(particles=a.particles, engine=engine, dt=a.dt, wall_log=a.wall_log)
+    reader_options = _reader_options(a, engine)
+    probe = SeriesSpec(particles=a.particles, engine=engine, dt=a.dt, wall_log=a.wall_log,
+                       reader_options=reader_options)
     first = next(iter_spec_frames(probe, [ref_step if ref_step is not None else sel[0]],
                                   contacts=False))
     reference = first if ref_step is not None else None
@@ -716,7 +748,7 @@ def cmd_fields(a) -> int:
         "width_spec": width_txt, "voxel_spec": voxel_txt, "grid_kind": a.grid,
         "frames": len(sel), "steps": sel, **kernel.as_dict(), "grid": grid.as_dict(),
         "fields": fields, "basename": a.basename, "block": a.block, "average": a.average,
-        "options": options,
+        "options": options, "reader_options": reader_options,
     }
     if math.isnan(d):
         record["mean_diameter"] = None
@@ -737,7 +769,8 @@ def cmd_fields(a) -> int:
                       wall_keywords=a.wall_keywords.split() if a.wall_keywords else None,
                       reference_step=ref_step, kernel=kernel.as_dict(), grid=grid.as_dict(),
                       fields=fields, out=stage, basename=a.basename, engine=engine,
-                      block=a.block, options=options, formats=list(a.format))
+                      block=a.block, options=options, formats=list(a.format),
+                      reader_options=reader_options)
     t0 = time.perf_counter()
     try:
         res = run_series(spec, sel, workers=a.workers, scheduler=a.scheduler, resume=True,
@@ -884,6 +917,13 @@ def make_parser():
     f.add_argument("--tmin", type=_type(float), help="only frames at t >= TMIN s (t = TIMESTEP x --dt)")
     f.add_argument("--tmax", type=_type(float), help="only frames at t <= TMAX s")
     f.add_argument("--pair-keywords", help="keywords of compute pair/gran/local, e.g. 'pos id force contactPoint'")
+    f.add_argument("--pair-columns", type=_type(_pair_columns), default=None,
+                   help="LAMMPS: the contact dump's columns, e.g. 'id_i=c_prop[1],id_j=c_prop[2],"
+                   "dist=c_pl[1],fx=c_pl[2]+c_pl[5],fy=c_pl[3]+c_pl[6],fz=c_pl[4]+c_pl[7]' "
+                   "(default: the recipe of cg/io/lammps.py)")
+    f.add_argument("--wall-fixes", default=None,
+                   help="LAMMPS: fix wall/gran IDs whose 'contacts' arrays f_ID[1..7] the "
+                   "particle dump holds, e.g. wz,wx,wy")
     f.add_argument("--wall-keywords", help="keywords of compute wall/gran/local, e.g. 'pos id force'")
     f.add_argument("--resume", action="store_true",
                    help="keep the frames already written (each read back and checked) and do "

@@ -47,10 +47,12 @@ class SeriesSpec:
     # coarse_grain's domain, boundary, stderr, coordinates and description (None: defaults);
     # "extent": "walls" takes the averaged axes' extent from each frame's wall-log row
     options: Optional[dict] = None
+    # the reader's own options (cg.io.registry; LAMMPS: pair_columns, wall_fixes)
+    reader_options: Optional[dict] = None
 
     def read_kwargs(self):
         return dict(dt=self.dt, pair_keywords=self.pair_keywords, wall_keywords=self.wall_keywords,
-                    wall_log=self.wall_log)
+                    wall_log=self.wall_log, **(self.reader_options or {}))
 
 
 def iter_spec_frames(spec: SeriesSpec, steps=None, contacts: bool = True):
@@ -464,7 +466,7 @@ class SeriesFolderError(ValueError):
 
 #: run.json entries that decide what a frame holds (besides its step)
 PARAM_KEYS = ("engine", "files", "dt", "pair_keywords", "wall_keywords", "reference_step",
-              "kernel", "width", "cutoff", "grid", "fields", "basename", "options")
+              "kernel", "width", "cutoff", "grid", "fields", "basename", "options", "reader_options")
 #: the same read from each frame's own metadata
 FRAME_KEYS = ("kernel", "width", "cutoff", "grid", "fields", "reference_step", "options")
 RUN_JSON = "run.json"

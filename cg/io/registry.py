@@ -18,7 +18,7 @@ import os
 from dataclasses import dataclass
 from typing import Callable, Tuple
 
-from . import liggghts, yade
+from . import lammps, liggghts, yade
 
 
 @dataclass(frozen=True)
@@ -79,3 +79,15 @@ register(Reader("liggghts", "LIGGGHTS/LAMMPS text dumps: dump custom particles, 
                 _liggghts_frames, liggghts.list_steps, liggghts.list_step_files))
 register(Reader("yade", "YADE frame archives of sims/yade/common.py (frame_<step>.npz)",
                 _yade_frames, yade.list_steps, _yade_step_files, suffixes=(".npz",)))
+
+
+def _lammps_frames(particles, contacts=None, walls=None, *, steps=None, dt=None, wall_log=None,
+                   pair_columns=None, wall_fixes=None, **_):
+    return lammps.iter_frames(particles, contacts, walls, steps=steps, dt=dt, wall_log=wall_log,
+                              pair_columns=pair_columns, wall_fixes=wall_fixes)
+
+
+register(Reader("lammps", "LAMMPS granular dumps: dump custom particles (with fix wall/gran "
+                "'contacts' columns), dump local of property/local patom1 patom2 + pair/local "
+                "dist fx fy fz p1 p2 p3 (cg/io/lammps.py)",
+                _lammps_frames, lammps.list_steps, lammps.list_step_files))
