@@ -70,6 +70,11 @@ def describe(p: dict) -> str:
     bits = []
     if "restitution" in p:
         bits.append(f"restitution {p['restitution']:g}")
+        w = p.get("restitution_wall")
+        if w is not None and w != p["restitution"]:
+            bits.append(f"{w:g} at the walls")
+    if "velocity_window_steps" in p:
+        bits.append(f"window-averaged velocities over {int(p['velocity_window_steps'])} steps")
     if "poisson_ratio" in p:
         bits.append(f"Poisson {p['poisson_ratio']:g}")
     if "youngs_modulus_particle" in p:
