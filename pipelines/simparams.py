@@ -73,8 +73,6 @@ def describe(p: dict) -> str:
         w = p.get("restitution_wall")
         if w is not None and w != p["restitution"]:
             bits.append(f"{w:g} at the walls")
-    if "velocity_window_steps" in p:
-        bits.append(f"window-averaged velocities over {int(p['velocity_window_steps'])} steps")
     if "poisson_ratio" in p:
         bits.append(f"Poisson {p['poisson_ratio']:g}")
     if "youngs_modulus_particle" in p:
@@ -86,4 +84,6 @@ def describe(p: dict) -> str:
     bits.append(f"dt = {p['dt']:g} s")
     if p.get("gravity"):
         bits.append(f"g = {p['gravity']:g} m/s²")
+    if "velocity_window_steps" in p:
+        bits.append(f"window-averaged velocities over {int(p['velocity_window_steps'])} steps")
     return ", ".join(bits)

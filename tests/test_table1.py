@@ -118,8 +118,9 @@ def test_simparams_read_back(tmp_path):
                  "poisson_ratio": 0.3, "friction": 0.0}
     assert simparams.describe(p) == "restitution 0.5, Poisson 0.3, friction 0, dt = 5e-05 s, g = 9.81 m/s²"
     w = {**p, "restitution_wall": 1.0, "velocity_window_steps": 400.0}
-    assert simparams.describe(w).startswith("restitution 0.5, 1 at the walls, window-averaged "
-                                            "velocities over 400 steps, Poisson 0.3")
+    assert simparams.describe(w) == ("restitution 0.5, 1 at the walls, Poisson 0.3, friction 0, "
+                                     "dt = 5e-05 s, g = 9.81 m/s², window-averaged velocities "
+                                     "over 400 steps")
     assert simparams.describe({**p, "restitution_wall": 0.5}) == simparams.describe(p)
     with pytest.raises(simparams.SimParamsError, match="sim_params.txt: no numeric load_target"):
         simparams.read(tmp_path, required=("dt", "load_target"))
