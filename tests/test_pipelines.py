@@ -399,10 +399,10 @@ def test_triax_smoke(work):
     mm = json.loads((res / "metrics.json").read_text())["metrics"]
     # measured small size: ε_zz 8.3 % against (L − L0)/L0, 1.3 % against (L − L0)/L (the
     # Eulerian strain CG gives), ε_xx 12 %, P 6.2 %
-    assert mm["eps_zz"]["n"] >= 20
-    assert mm["eps_zz"]["mean_abs"] < 0.12
+    assert mm["eps_zz_as_thesis"]["n"] >= 20
+    assert mm["eps_zz_as_thesis"]["mean_abs"] < 0.12
     assert mm["eps_zz_eulerian"]["mean_abs"] < 0.02
-    assert mm["eps_xx"]["mean_abs"] < 0.17
+    assert mm["eps_xx_as_thesis"]["mean_abs"] < 0.17
     assert mm["P"]["mean_abs"] < 0.09
     # the rows are the Lagrangian ε_ii averaged over the whole sample against (L − L0)/L0
     # (measured at this size, 300 spheres: 25.0 %, 5.3 %, 8.1 %; at full size 0.6–2.2 %); the
