@@ -67,7 +67,12 @@ def collect(results: Path, size="full"):
             lab = next((d.get("metrics", {}).get(key, {}).get("label") for d in data.values()
                         if isinstance(d.get("metrics", {}).get(key), dict)
                         and d["metrics"][key].get("label")), None)
+            src = {e: (d.get("metrics", {}).get(key) or {}).get("promoted_from")
+                   for e, d in data.items() if isinstance(d.get("metrics", {}).get(key), dict)}
+            ref_src = src.get("liggghts", next(iter(src.values()), None))
+            other = {e: v for e, v in src.items() if v != ref_src}
             rows.append({"test": name, "column": spec.thesis_column, "quantity": key,
+                         "measured_as": other,
                          "label": lab or QUANTITY_LABELS.get(key, key),
                          **{f"{e}_mean": v[0] for e, v in vals.items()},
                          **{f"{e}_std": v[1] for e, v in vals.items()},
@@ -80,9 +85,10 @@ def collect(results: Path, size="full"):
 
 def _cell(r, prefix):
     m, s = r.get(f"{prefix}_mean"), r.get(f"{prefix}_std")
+    mark = " ¹" if prefix in (r.get("measured_as") or {}) and m is not None else ""
     if r["quantity"] == "boundary_distance_r":
-        return f"{m:.2f} r̄" if m is not None else "—"
-    return _pm(m, s)
+        return (f"{m:.2f} r̄" if m is not None else "—") + mark
+    return _pm(m, s) + mark
 
 
 def stamp(runs) -> str:
@@ -98,8 +104,22 @@ def stamp(runs) -> str:
             f"{', '.join(commits)}; simulations {span(sims)}, analyses {span(ana)}.")
 
 
+def count_halved(rows, prefix="liggghts"):
+    """(k, n): of the n rows with both numbers (variants not counted), k have our mean error at
+    or below half the thesis' (issue 11's second goal)."""
+    k = n = 0
+    for r in rows:
+        ours, th = r.get(f"{prefix}_mean"), r.get("thesis_mean")
+        if r.get("quantity") in VARIANT_OF or ours is None or th is None:
+            continue
+        n += 1
+        k += ours <= 0.5 * th
+    return k, n
+
+
 def render(rows, missing, size, runs=(), heading=True):
     n = count_verdicts(rows)
+    half = count_halved(rows)
     L = [f"# Table 1 regenerated ({size} size)", ""] if heading else []
     L += ["Mean |relative error| ± std of each CG field against the engine reference over the "
           "thesis' window (details, windows and figures in each test's `report.md`). Verdict: "
@@ -110,10 +130,16 @@ def render(rows, missing, size, runs=(), heading=True):
     for r in rows:
         L.append(f"| {r['column']} | `{r['quantity']}` | {r['label']} | {_cell(r, 'liggghts')} | "
                  f"{_cell(r, 'yade')} | {_cell(r, 'thesis')} | {r['verdict']} |")
-    L += ["", "LIGGGHTS against the thesis: " + ", ".join(f"{n[v]} {v}" for v in VERDICTS) + "."
+    L += ["", "LIGGGHTS against the thesis: " + ", ".join(f"{n[v]} {v}" for v in VERDICTS)
+          + f"; {half[0]} of {half[1]} at or below half the thesis' error."
           + (" Rows that measure a quantity another way (near-wall corrected, averaged "
              "coordinates, Lagrangian description) stand beside the thesis' number of that "
              "quantity and are not counted." if any(r["quantity"] in VARIANT_OF for r in rows) else "")]
+    other = sorted({f"{r['column']} {e} `{r['quantity']}` from `{v or r['quantity']}`" for r in rows
+                    for e, v in (r.get("measured_as") or {}).items()})
+    if other:
+        L += ["", "¹ That engine's run measured the row another way than the label says (older "
+              "dumps without what the label's variant needs): " + ", ".join(other) + "."]
     if missing:
         L += ["", "Not run yet: " + ", ".join(f"`{m}`" for m in missing) + "."]
     L += ["", stamp(list(runs))]
@@ -145,7 +171,8 @@ def write(results="results", size="full", readme=None):
     results.mkdir(parents=True, exist_ok=True)
     with atomic_path(results / f"{stem}.json") as tmp:
         Path(tmp).write_text(json.dumps({"size": size, "rows": rows, "missing": missing, "runs": runs,
-                                         "verdicts": count_verdicts(rows)}, indent=2) + "\n")
+                                         "verdicts": count_verdicts(rows),
+                                         "halved": list(count_halved(rows))}, indent=2) + "\n")
     with atomic_path(results / f"{stem}.md") as tmp:
         Path(tmp).write_text(render(rows, missing, size, runs))
     if readme is not None:

@@ -57,8 +57,9 @@ def test_table1_rows_engines_verdicts_and_stamp(tmp_path):
     assert "within spread" in rows["`tr_eps`"]
     assert "25.16 r̄" in rows["`boundary_distance_r`"] and "worse" in rows["`boundary_distance_r`"]
     assert "8.5 %" in rows["`P`"] and "1.2 %" in rows["`P`"] and "2.0 %" in rows["`P`"]
-    assert "2 better, 1 within spread, 1 worse" in text
+    assert "2 better, 1 within spread, 1 worse; 1 of 4 at or below half the thesis' error" in text
     data = json.loads((tmp_path / "table1.json").read_text())
+    assert data["halved"] == [1, 4]          # P (1.2 % of 8.5 %); ρ's 2.5 % is above 4.9 %/2
     assert "gravity" in data["missing"] and "iso" not in data["missing"]
     assert data["verdicts"] == {"better": 2, "within spread": 1, "worse": 1}
     # stamped with both runs' commits and dates
@@ -161,4 +162,19 @@ def test_variant_rows_stand_beside_the_thesis_number_uncounted(tmp_path):
     assert "better" in rows["`tr_eps_lagrangian`"] and "worse" in rows["`tr_eps`"]
     assert "3.6 %" in rows["`tr_eps_lagrangian`"]                 # the thesis' tr ε beside it
     assert "within spread" in rows["`u_x_averaged`"]             # thesis 2.5 % ± 3.0 %
-    assert "0 better, 0 within spread, 2 worse" in text and "not counted" in text
+    assert "0 better, 0 within spread, 2 worse; 0 of 2 at or below half" in text
+    assert "not counted" in text
+
+
+def test_a_cell_measured_another_way_is_marked(tmp_path):
+    """The YADE run promoted v_x from displacement velocities, LIGGGHTS' from window ones:
+    the row's label is LIGGGHTS', so the YADE cell is marked and the footnote says how."""
+    _metrics(result_dir(tmp_path, "iso", "full", "liggghts"),
+             {"v_x": {"mean_abs": 0.05, "std_abs": 0.03, "promoted_from": "v_x_window",
+                      "label": "v_x from window-averaged velocities"}})
+    _metrics(result_dir(tmp_path, "iso", "full", "yade"),
+             {"v_x": {"mean_abs": 0.06, "std_abs": 0.05, "promoted_from": "v_x_displacement"}})
+    text = table1.write(tmp_path, "full").read_text()
+    row = next(l for l in text.splitlines() if "`v_x`" in l)
+    assert "6.0 % ± 5.0 % ¹" in row and "5.0 % ± 3.0 % |" in row
+    assert "Iso, R yade `v_x` from `v_x_displacement`" in text
