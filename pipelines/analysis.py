@@ -737,6 +737,21 @@ def _shear(ctx, s):
         m["u_x_z"] = st
         prof = {"z": s.z, "cg": uxz, "ana": ana, "err": err, "lo": lo, "hi": hi,
                 "interval": st["interval"], "t": float(t[k])}
+    if ctx.read_frames is not None:
+        from . import nearwall
+
+        c0, L0 = ref.box_center(ctx.wall_log)[0], ref.box_lengths(ctx.wall_log)[0]
+        b = np.stack([c0 - 0.5 * L0, c0 + 0.5 * L0], -1)      # the walls at the reference step
+        _, _, Es = nearwall.sample_strain_series(ctx.read_frames(list(map(int, s.step))),
+                                                 ctx.reference, ctx.kernel, ctx.grid.spacing[0], b)
+        e = M.series_error(t, Es[:, 0, 2], exz_ref, t_from, t_to)
+        # not promoted: the frictionless rotating walls slip, so the whole sample shears less
+        # than ½ tan θ (full size: −25 %) while the central region shears more (+16 %)
+        e["note"] = ("sym(∂u/∂X)_xz averaged over the whole sample (walls' domain at the start, "
+                     "linear fit up to the walls) vs ½ tan θ: how much the sample as a whole "
+                     "follows the walls' rotation (the frictionless walls slip)")
+        m["eps_xz_sample"] = e
+        s.avg["eps_sample"] = Es
     sh_t = np.asarray(sh["time"], float)
     info = {"phases": ph, "window": [t_from, t_to]}
     plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx), "window": (t_from, t_to),

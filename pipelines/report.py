@@ -30,7 +30,7 @@ ROWS = {
               "eps_zz_lagrangian", "eps_xx_as_thesis", "eps_yy_as_thesis", "eps_zz_as_thesis",
               "eps_xx_eulerian", "eps_yy_eulerian",
               "eps_zz_eulerian", "P", "sigma_xx", "sigma_yy", "sigma_zz"],
-    "shear": ["eps_xz", "u_x_z"],
+    "shear": ["eps_xz", "eps_xz_sample", "u_x_z"],
 }
 
 

@@ -431,6 +431,10 @@ def test_shear_smoke(work):
     # max |u|, mean |tr ε| 0.0023 (Eq. 14c: 0) against ε_xz ≈ 0.026
     assert mm["eps_xz"]["n"] >= 50
     assert mm["eps_xz"]["mean_abs"] < 0.19 and mm["eps_xz"]["bias"] < 0
+    # beside it, not promoted: the Lagrangian ε_xz averaged over the whole sample (measured
+    # 11.8 %, below ½ tan θ: the particles lag the frictionless rotating walls; full size −25 %)
+    e = mm["eps_xz_sample"]
+    assert e["n"] >= 50 and e["mean_abs"] < 0.17 and e["bias"] < 0 and "promoted_from" not in mm["eps_xz"]
     assert mm["u_x_z"]["mean_abs"] < 0.38 and mm["u_x_z"]["n"] >= 5
     assert mm["tr_eps_abs_mean"]["value"] < 0.005
 needs_yade = pytest.mark.skipif(shutil.which("yade") is None,
