@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import derived as _derived
+
 log = logging.getLogger("cg")
 
 #: components per voxel of each field
@@ -28,9 +30,7 @@ COMPONENTS = {"density": 1, "momentum": 3, "velocity": 3, "volume_fraction": 1, 
               "contact_stress": 9, "kinetic_stress": 9, "stress": 9, "pressure": 1,
               "boundary_force": 3, "deformation_gradient": 9, "strain": 9,
               "velocity_gradient": 9, "strain_rate": 9, "power_density": 1,
-              "granular_temperature": 1, "deviatoric_stress": 1, "principal_stress": 3,
-              "principal_directions": 9, "volumetric_strain": 1, "deviatoric_strain": 1,
-              "fabric": 9, "coordination": 1}
+              **_derived.COMPONENTS}
 _CONTACT_FIELDS = ("contact_stress", "stress", "pressure", "power_density")
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .conventions import base_name
 from .grid import Grid
 
 UNITS = {
@@ -73,7 +74,9 @@ def to_xarray(grid: Grid, fields: dict, meta: dict | None = None):
         if a.shape[:3] != tuple(grid.shape):
             raise ValueError(f"field {name!r} has shape {a.shape}, the grid {grid.shape}")
         base = name[:-len("_stderr")] if name.endswith("_stderr") else name
-        attrs = {"units": UNITS.get(base, "")}
+        # a mean's scatter (<field>_std) and a species' field (<field>_type<N>) keep its units
+        unit = base_name(base[:-len("_std")] if base.endswith("_std") else base)
+        attrs = {"units": UNITS.get(unit, "")}
         if name.endswith("_stderr"):
             attrs["long_name"] = f"standard error of {base}"
         if a.dtype == np.uint8:

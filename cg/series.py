@@ -128,19 +128,15 @@ def compute_frame(spec: SeriesSpec, step: int, frame=None):
     opts = dict(spec.options or {})
     vwin = None
     vmode = opts.pop("velocity", None)
-    if vmode == "window":
-        from .velocity import window_velocities, with_velocities
+    if vmode in ("window", "displacement"):
+        from .velocity import averaged, neighbours
 
-        V, vwin = window_velocities(frame)
-        frame = with_velocities(frame, V, "window")
-    elif vmode == "displacement":
-        from .velocity import displacement_velocities, neighbours, with_velocities
-
-        before, after = neighbours(_spec_steps(spec), frame.step)
-        fb, fa = (next(iter_spec_frames(spec, [s], contacts=False)) if s != frame.step else frame
-                  for s in (before, after))
-        frame = with_velocities(frame, displacement_velocities(frame, fb, fa))
-        vwin = [float(fb.time), float(fa.time)]
+        fb = fa = None
+        if vmode == "displacement":
+            before, after = neighbours(_spec_steps(spec), frame.step)
+            fb, fa = (next(iter_spec_frames(spec, [s], contacts=False)) if s != frame.step else frame
+                      for s in (before, after))
+        frame, vwin = averaged(frame, vmode, fb, fa)
     moving = opts.pop("extent", None) == "walls"
     if moving:
         grid = walls_extent(grid, frame, opts.get("coordinates"))
@@ -160,11 +156,11 @@ def compute_frame(spec: SeriesSpec, step: int, frame=None):
         sel = select_types(frame, types, tcont) if types is not None else frame
         f = fields_of(sel)
         if per_type:
-            for t in present_types(frame, types):
-                ft = fields_of(select_types(frame, [t], tcont))
-                for name, arr in ft.items():
+            each = present_types(frame, types)
+            for t in each:
+                for name, arr in fields_of(select_types(frame, [t], tcont)).items():
                     f[f"{name}_type{t}"] = arr
-            f.meta["per_type"] = present_types(frame, types)
+            f.meta["per_type"] = each
         if types is not None:
             f.meta["types"], f.meta["types_contacts"] = list(sel.meta["types"]), tcont
     else:

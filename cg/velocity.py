@@ -88,6 +88,24 @@ def window_velocities(frame: Frame):
     return np.asarray(V, float), [float(frame.time) - float(W), float(frame.time)]
 
 
+def has_window(frame: Frame) -> bool:
+    """Whether the frame carries window-averaged velocities (filled or not)."""
+    return frame.meta.get("window_velocities") is not None
+
+
+def averaged(frame: Frame, mode: str, before: Frame = None, after: Frame = None):
+    """(the frame with its velocities averaged as ``mode`` says, the window [t₋, t₊]):
+    ``"window"`` the frame's own window average, ``"displacement"`` the displacement from
+    ``before`` to ``after`` (its neighbouring frames)."""
+    if mode == "window":
+        V, win = window_velocities(frame)
+    elif mode == "displacement":
+        V, win = displacement_velocities(frame, before, after), [float(before.time), float(after.time)]
+    else:
+        raise ValueError(f"velocity must be 'window' or 'displacement', got {mode!r}")
+    return with_velocities(frame, V, mode), win
+
+
 def with_velocities(frame: Frame, V, mode="displacement") -> Frame:
     """A copy of ``frame`` with velocities ``V``."""
     return dataclasses.replace(frame, velocities=np.asarray(V, float),

@@ -405,26 +405,26 @@ def _iso_extras(ctx, s, R, m, prof, k_u, k_v, margin, t_from, t_to):
         _iso_windowed(ctx, s, m, prof, k_v, margin, t_from)
 
 
-def _has_window_velocities(ctx, step):
-    fr = next(iter(ctx.read_frames([int(step)])))
-    return "window_velocities" in fr.meta and float(fr.meta.get("velocity_window_s") or 0) > 0
-
-
 def _iso_windowed(ctx, s, m, prof, k_v, margin, t_from):
     """tr ε̇, S and v_x from time-averaged velocities against the walls' window averages: the
-    displacement over the neighbouring dumps, and the engine's window average where the dumps
-    carry it (sims/liggghts/inc/dumps.in, sims/yade/common.py)."""
+    engine's window average where the dumps carry it (sims/liggghts/inc/dumps.in,
+    sims/yade/common.py) and the displacement over the neighbouring dumps, from one pass over
+    the frames."""
+    from . import windowed
+
     ph = _windows(ctx)
     # only the frames the rate metrics and the v_x profile use (their neighbours' particles
     # are read for the displacement velocities)
     t = s.time
     use = M.window(t, t_from, ph["t_first_stop"], include_to=False)
     use[k_v] = True
-    modes = ["displacement"]
-    if _has_window_velocities(ctx, s.step[k_v]):
-        modes.insert(0, "window")
-    for mode in modes:
-        _iso_rates(ctx, s, m, prof, k_v, margin, t_from, ph, use, mode)
+    res = windowed.rate_series_modes(ctx.read_frames_contacts, ctx.read_frames,
+                                     [int(v) for v in s.step[use]], ctx.reference, ctx.kernel,
+                                     ctx.grid, ctx.wall_log, REGION_FRAC,
+                                     profile_steps=[int(s.step[k_v])],
+                                     all_steps=list(map(int, s.step)))
+    for mode, (rs, vprof) in res.items():
+        _iso_rates(ctx, s, m, prof, k_v, margin, t_from, ph, mode, rs, vprof)
 
 
 _RATE_NOTES = {
@@ -436,14 +436,9 @@ _RATE_NOTES = {
 }
 
 
-def _iso_rates(ctx, s, m, prof, k_v, margin, t_from, ph, use, mode):
+def _iso_rates(ctx, s, m, prof, k_v, margin, t_from, ph, mode, rs, vprof):
     from . import nearwall, windowed
 
-    rs, vprof = windowed.rate_series(ctx.read_frames_contacts, ctx.read_frames,
-                                     [int(v) for v in s.step[use]], ctx.reference, ctx.kernel,
-                                     ctx.grid, ctx.wall_log, REGION_FRAC,
-                                     profile_steps=[int(s.step[k_v])], all_steps=list(map(int, s.step)),
-                                     velocity=mode)
     W = windowed.window_references(ctx.wall_log, rs["t"], rs["t_minus"], rs["t_plus"])
     # frames whose whole window lies in the full-speed phase
     t_end = ph["t_first_stop"]
@@ -656,8 +651,8 @@ def _triax_sample(ctx, s, m, frames, R, t_from, t_to, c0, L0):
     from . import nearwall
 
     t = s.time
-    b = np.stack([c0 - 0.5 * L0, c0 + 0.5 * L0], -1)          # the walls at the reference step
-    _, _, Es = nearwall.sample_strain_series(frames, ctx.reference, ctx.kernel, ctx.grid.spacing[0], b)
+    _, _, Es = nearwall.sample_strain_series(frames, ctx.reference, ctx.kernel, ctx.grid.spacing[0],
+                                             ref.wall_planes(ctx.wall_log)[0])
     s.avg["eps_sample"] = Es
     for i, c in enumerate("xyz"):
         e = M.series_error(t, Es[:, i, i], R["eps_ii"][:, i], t_from, t_to)
@@ -740,10 +735,9 @@ def _shear(ctx, s):
     if ctx.read_frames is not None:
         from . import nearwall
 
-        c0, L0 = ref.box_center(ctx.wall_log)[0], ref.box_lengths(ctx.wall_log)[0]
-        b = np.stack([c0 - 0.5 * L0, c0 + 0.5 * L0], -1)      # the walls at the reference step
         _, _, Es = nearwall.sample_strain_series(ctx.read_frames(list(map(int, s.step))),
-                                                 ctx.reference, ctx.kernel, ctx.grid.spacing[0], b)
+                                                 ctx.reference, ctx.kernel, ctx.grid.spacing[0],
+                                                 ref.wall_planes(ctx.wall_log)[0])
         e = M.series_error(t, Es[:, 0, 2], exz_ref, t_from, t_to)
         # not promoted: the frictionless rotating walls slip, so the whole sample shears less
         # than ½ tan θ (full size: −25 %) while the central region shears more (+16 %)

@@ -14,11 +14,13 @@ import numpy as np
 
 from cg.fields import coarse_grain
 from cg.grid import Grid
-from cg.velocity import displacement_velocities, neighbours, window_velocities, with_velocities
+from cg.velocity import averaged, has_window, neighbours
 
 from . import metrics as M
 from . import references as ref
 from .nearwall import wall_bounds
+
+MODES = ("window", "displacement")
 
 
 def _window_mean(t_log, y, t0, t1):
@@ -57,41 +59,56 @@ def rate_series(read_frames, read_particles, steps, reference, kernel, grid, wl,
     ``read_frames(steps)``: frames with contacts; ``read_particles(steps)``: particles only;
     ``all_steps``: the series' steps, whose neighbours give the windows (default ``steps``).
     Returns a dict of arrays (t, t_minus, t_plus, tr_eps_rate, S) and {step: profile}."""
-    if velocity not in ("displacement", "window"):
-        raise ValueError(f"velocity must be 'displacement' or 'window', got {velocity!r}")
+    out = rate_series_modes(read_frames, read_particles, steps, reference, kernel, grid, wl, frac,
+                            profile_steps, all_steps, (velocity,), strict=True)
+    return out[velocity]
+
+
+def rate_series_modes(read_frames, read_particles, steps, reference, kernel, grid, wl, frac,
+                      profile_steps=(), all_steps=None, velocities=MODES, strict=False):
+    """:func:`rate_series` for several velocity modes in one pass over the frames (each frame
+    with contacts is read once): {mode: (series, profiles)}.  Without ``strict`` a
+    ``"window"`` mode is left out when the frames carry no window velocities (older dumps)."""
+    velocities = tuple(velocities)
+    bad = [v for v in velocities if v not in MODES]
+    if bad or not velocities:
+        raise ValueError(f"velocity must be 'displacement' or 'window', got {bad or velocities!r}")
     steps = [int(s) for s in steps]
     series = sorted(int(s) for s in (all_steps if all_steps is not None else steps))
     need = (sorted({n for st in steps for n in neighbours(series, st)})
-            if velocity == "displacement" else [])
+            if "displacement" in velocities else [])
     pos = {int(fr.step): fr for fr in read_particles(need)} if need else {}
     j = grid.shape[1] // 2
     x, z = grid.axis(0), grid.axis(2)
-    out = {k: [] for k in ("t", "t_minus", "t_plus", "tr_eps_rate", "S")}
-    prof = {}
+    pset = {int(s) for s in profile_steps}
+    res, modes = {}, None
     for fr in read_frames(steps):
-        if velocity == "window":
-            V, (t_minus, t_plus) = window_velocities(fr)
-            fv = with_velocities(fr, V, "window")
-        else:
-            b, a = neighbours(series, fr.step)
-            fb, fa = pos[b], pos[a]
-            fv = with_velocities(fr, displacement_velocities(fr, fb, fa))
-            t_minus, t_plus = float(fb.time), float(fa.time)
+        if modes is None:               # the first frame says whether the dumps have windows
+            modes = [v for v in velocities if strict or v != "window" or has_window(fr)]
+            res = {v: ({k: [] for k in ("t", "t_minus", "t_plus", "tr_eps_rate", "S")}, {})
+                   for v in modes}
         rows = ref.rows_at_steps(wl, [fr.step])[0]
         c, L = ref.box_center(wl)[rows], ref.box_lengths(wl)[rows]
         mask = M.central_mask(x, z, c[[0, 2]], L[[0, 2]], frac)
-        f = coarse_grain(fv, grid, kernel, reference=reference, fields=["strain_rate", "power_density"])
-        out["t"].append(float(fr.time))
-        out["t_minus"].append(t_minus)
-        out["t_plus"].append(t_plus)
-        out["tr_eps_rate"].append(float(np.trace(M.region_mean(
-            np.asarray(f["strain_rate"][:, j, :], float), mask))))
-        out["S"].append(float(M.region_mean(np.asarray(f["power_density"][:, j, :], float), mask)))
-        if int(fr.step) in set(int(s) for s in profile_steps):
-            g = Grid.averaged(wall_bounds(fv), grid.spacing[0], "x")
-            fa_ = coarse_grain(fv, g, kernel, fields=["velocity"], coordinates="x", domain="walls",
-                               boundary="linear", stderr=True)
-            prof[int(fr.step)] = {"coord": g.axis(0), "cg": fa_["velocity"][:, 0, 0, 0],
-                                  "stderr": fa_["velocity_stderr"][:, 0, 0, 0],
-                                  "window": [t_minus, t_plus]}
-    return {k: np.array(v) for k, v in out.items()}, prof
+        for mode in modes:
+            out, prof = res[mode]
+            nb = [pos[n] for n in neighbours(series, fr.step)] if mode == "displacement" else [None, None]
+            fv, (t_minus, t_plus) = averaged(fr, mode, *nb)
+            f = coarse_grain(fv, grid, kernel, reference=reference, fields=["strain_rate", "power_density"])
+            out["t"].append(float(fr.time))
+            out["t_minus"].append(t_minus)
+            out["t_plus"].append(t_plus)
+            out["tr_eps_rate"].append(float(np.trace(M.region_mean(
+                np.asarray(f["strain_rate"][:, j, :], float), mask))))
+            out["S"].append(float(M.region_mean(np.asarray(f["power_density"][:, j, :], float), mask)))
+            if int(fr.step) in pset:
+                g = Grid.averaged(wall_bounds(fv), grid.spacing[0], "x")
+                fa_ = coarse_grain(fv, g, kernel, fields=["velocity"], coordinates="x", domain="walls",
+                                   boundary="linear", stderr=True)
+                prof[int(fr.step)] = {"coord": g.axis(0), "cg": fa_["velocity"][:, 0, 0, 0],
+                                      "stderr": fa_["velocity_stderr"][:, 0, 0, 0],
+                                      "window": [t_minus, t_plus]}
+    if modes is None:                   # no frame: empty series of every requested mode
+        res = {v: ({k: [] for k in ("t", "t_minus", "t_plus", "tr_eps_rate", "S")}, {})
+               for v in velocities}
+    return {v: ({k: np.array(a) for k, a in out.items()}, prof) for v, (out, prof) in res.items()}

@@ -9,6 +9,9 @@ from cg.conventions import NEGATED, compression_positive
 from cg.vtk import read_npz
 
 DATA = Path(__file__).parent / "data" / "liggghts" / "iso_random_small" / "post"
+#: the stress- and strain-like fields that change sign (the convention's definition, spelt out)
+FLIPPED = {"stress", "contact_stress", "kinetic_stress", "strain", "strain_rate",
+           "volumetric_strain", "principal_stress"}
 FIELDS = "stress,contact_stress,kinetic_stress,pressure,strain,strain_rate,power_density,invariants,velocity"
 
 
@@ -24,9 +27,10 @@ def test_compression_positive_outputs(tmp_path):
         _, t, mt = read_npz(tmp_path / "t" / name)
         _, c, mc = read_npz(tmp_path / "c" / name)
         assert mc["sign_convention"] == "compression-positive" and "sign_convention" not in mt
+        assert set(NEGATED) == FLIPPED
         for k in t:
-            flip = k in NEGATED
-            np.testing.assert_array_equal(c[k], -t[k] if flip else t[k], err_msg=k)
+            np.testing.assert_array_equal(c[k], -t[k] if k in FLIPPED else t[k], err_msg=k)
+        assert np.trace(c["strain"][25, 1, 25]) > 0 > np.trace(t["strain"][25, 1, 25])  # compressed
         # a compressed packing: normal stresses positive, σ₁ (first principal value) the largest
         k = (25, 1, 25)
         assert np.all(np.diag(c["stress"][k]) > 0) and c["pressure"][k] > 0

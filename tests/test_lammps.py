@@ -91,7 +91,8 @@ def test_errors_name_the_file(tmp_path):
     v[1] = "99999"
     rows[3] = " ".join(v)
     (tmp_path / "contacts.80000.dump").write_text("\n".join(lines[:h + 1] + rows) + "\n")
-    with pytest.raises(DumpError, match=r"contacts\.80000\.dump: step 80000: patom1 99999 is not in"):
+    with pytest.raises(DumpError, match=r"contacts\.80000\.dump: line 13: patom1 99999 is not in "
+                                        r"the particle dump .*part\.80000\.dump \(step 80000\)"):
         next(lammps.iter_frames(str(POST / "part.80000.dump"), str(tmp_path / "contacts.80000.dump")))
     with pytest.raises(DumpError, match="not from a file"):
         next(lammps.iter_frames(PARTS, CONTS, "walls.dump"))
@@ -111,3 +112,19 @@ def test_cli_reader_options_errors(tmp_path, capsys):
     import json
     run = json.loads((tmp_path / "o" / "run.json").read_text())
     assert run["reader_options"]["pair_columns"]["force"] == ["c_pl[2]", "c_pl[3]", "c_pl[4]"]
+
+
+def test_contact_frames_of_other_steps_are_skipped_unparsed(tmp_path):
+    """steps=[80100] reads the second contact frame only: a first one with a broken row does
+    not stop it (and is reported when asked for)."""
+    for p in POST.glob("*.dump"):
+        (tmp_path / p.name).write_text(p.read_text())
+    bad = tmp_path / "contacts.80000.dump"
+    lines = bad.read_text().splitlines()
+    lines[12] = "1 2 oops"
+    bad.write_text("\n".join(lines) + "\n")
+    parts, conts = str(tmp_path / "part.*.dump"), str(tmp_path / "contacts.*.dump")
+    fr, = lammps.iter_frames(parts, conts, steps=[80100])
+    assert fr.step == 80100 and fr.n_contacts > 400
+    with pytest.raises(DumpError, match=r"contacts\.80000\.dump: line 13"):
+        list(lammps.iter_frames(parts, conts, steps=[80000]))

@@ -461,6 +461,17 @@ def test_iso_smoke_yade_beside_liggghts(work):
     assert other["P"]["mean"] == pytest.approx(lig["metrics"]["P"]["mean_abs"])
     report = (res / "report.md").read_text()
     assert "ours (YADE)" in report and "LIGGGHTS (same test)" in report
+    # YADE's window velocities (sims/yade/common.py): the displacement over the VWIN steps
+    # before each dump, here the whole 160-step dump interval, divided by its duration
+    from cg.io import yade as Y
+    post = work / "runs" / "yade" / "iso_small" / "post"
+    steps = Y.list_steps(str(post / "frame_*.npz"))
+    f0, f1 = Y.iter_frames(str(post / "frame_*.npz"), steps=steps[10:12])
+    assert f1.step - f0.step == 160 and f1.meta["velocity_window_s"] == pytest.approx(160 * 5e-5)
+    np.testing.assert_allclose(f1.meta["window_velocities"],
+                               (f1.positions - f0.positions) / (160 * 5e-5), rtol=0, atol=1e-12)
+    assert Y.read_frame(post / "frame_0.npz").meta["velocity_window_s"] == 0.0
+    assert m["metrics"]["v_x"]["promoted_from"] == "v_x_window"
 
 
 def test_same_sample_needs_liggghts_sample(tmp_path):

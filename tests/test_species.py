@@ -128,3 +128,15 @@ def test_cli_types_and_per_type(typed, tmp_path, capsys):
     assert _run(tmp_path / "y", DATA, "--types", "2") == 2
     err = capsys.readouterr().err
     assert "no particle of type 2" in err and err.count("error") == 1
+
+
+def test_per_type_and_std_fields_keep_their_units_in_netcdf():
+    pytest.importorskip("xarray")
+    from cg.netcdf import to_xarray
+
+    g = cg.Grid([0, 0, 0], 1.0, (2, 2, 2))
+    one = np.ones((2, 2, 2))
+    ds = to_xarray(g, {"density_type2": one, "density_std": one, "stress_type1": np.ones((2, 2, 2, 3, 3)),
+                       "density_stderr": one}, {"kernel": "gaussian"})
+    assert ds["density_type2"].attrs["units"] == "kg m-3" and ds["density_std"].attrs["units"] == "kg m-3"
+    assert ds["stress_type1"].attrs["units"] == "Pa" and ds["density_stderr"].attrs["units"] == "kg m-3"

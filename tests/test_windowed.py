@@ -184,3 +184,38 @@ def test_rate_series_from_window_velocities():
     assert prof[1]["window"] == pytest.approx([0.25, 0.5])
     with pytest.raises(ValueError, match="velocity must be"):
         windowed.rate_series(read, read, [1], ref, Gaussian(1.5), grid, log, 0.3, velocity="x")
+
+
+def test_rate_series_modes_read_each_frame_once():
+    """Both modes from one pass: each frame with contacts is read once, and each mode gives
+    what rate_series gives alone; frames without window columns leave the window mode out."""
+    frames, ref, log = _series()
+    for fr in frames:
+        fr.meta["window_velocities"] = fr.positions @ np.linalg.solve((np.eye(3) + A * fr.time).T, A.T)
+        fr.meta["velocity_window_s"] = 0.25
+    grid = cg.Grid.slab(np.full(3, 6.0), 0.75, n=16)
+    by_step = {f.step: f for f in frames}
+    asked = []
+
+    def read(steps):
+        asked.extend(steps)
+        return [by_step[s] for s in steps]
+
+    res = windowed.rate_series_modes(read, lambda st: [by_step[s] for s in st], [1], ref,
+                                     Gaussian(1.5), grid, log, 0.3, profile_steps=[1],
+                                     all_steps=[0, 1, 2])
+    assert asked == [1] and set(res) == {"window", "displacement"}
+    for mode in res:
+        alone = windowed.rate_series(lambda st: [by_step[s] for s in st],
+                                     lambda st: [by_step[s] for s in st], [1], ref, Gaussian(1.5),
+                                     grid, log, 0.3, profile_steps=[1], all_steps=[0, 1, 2],
+                                     velocity=mode)
+        np.testing.assert_array_equal(res[mode][0]["tr_eps_rate"], alone[0]["tr_eps_rate"])
+        np.testing.assert_array_equal(res[mode][1][1]["cg"], alone[1][1]["cg"])
+    assert res["window"][0]["t_minus"][0] == pytest.approx(0.25)
+    assert res["displacement"][0]["t_minus"][0] == pytest.approx(0.0)
+    for fr in frames:
+        del fr.meta["window_velocities"]
+    plain = windowed.rate_series_modes(read, lambda st: [by_step[s] for s in st], [1], ref,
+                                       Gaussian(1.5), grid, log, 0.3, all_steps=[0, 1, 2])
+    assert set(plain) == {"displacement"}

@@ -41,65 +41,53 @@ from .errors import DumpError
 DEFAULT_LAYOUT = ("id_i", "id_j", "dist", "fx", "fy", "fz", "tx", "ty", "tz")
 
 
-def _local_columns(snap, pair_columns):
-    """{role: (n,) array} of a contact snapshot: id_i, id_j, dist (or None), force (n, 3)."""
-    cols = list(snap.columns)
-    if pair_columns is None:
-        names = cols[1:] if cols and cols[0] == "index" else cols
-        if len(names) not in (6, 9):
-            raise DumpError(f"{snap.path}: step {snap.step}: {len(names)} contact columns "
-                            f"({' '.join(cols)}); expected the recipe of cg/io/lammps.py, "
-                            "[index] patom1 patom2 dist fx fy fz [p1 p2 p3], or give "
-                            "pair_columns (cg fields --lammps-pair)")
-        d = {r: snap.column(n) for r, n in zip(DEFAULT_LAYOUT, names)}
-        F = np.column_stack([d["fx"], d["fy"], d["fz"]])
-        if "tx" in d:
-            F = F + np.column_stack([d["tx"], d["ty"], d["tz"]])
-        return d["id_i"], d["id_j"], d["dist"], F
+def _local_columns(h, data, pair_columns):
+    """(id_i, id_j, dist or None, force (n, 3)) of a contact frame (header ``h``, rows
+    ``data``)."""
+    idx = liggghts._colindex(h)
 
     def col(expr):
-        return sum(snap.column(t.strip()) for t in str(expr).split("+"))
+        out = 0.0
+        for name in (t.strip() for t in str(expr).split("+")):
+            if name not in idx:
+                raise DumpError(f"{h.path}: step {h.step}: missing column {name!r} "
+                                f"(columns: {' '.join(h.columns)})")
+            out = out + data[:, idx[name]]
+        return out
 
+    if pair_columns is None:
+        names = h.columns[1:] if h.columns and h.columns[0] == "index" else h.columns
+        if len(names) not in (6, 9):
+            raise DumpError(f"{h.path}: step {h.step}: {len(names)} contact columns "
+                            f"({' '.join(h.columns)}); expected the recipe of cg/io/lammps.py, "
+                            "[index] patom1 patom2 dist fx fy fz [p1 p2 p3], or give "
+                            "pair_columns (cg fields --pair-columns)")
+        d = dict(zip(DEFAULT_LAYOUT, names))
+        force = [d["fx"], d["fy"], d["fz"]]
+        if "tx" in d:
+            force = [f"{n}+{t}" for n, t in zip(force, (d["tx"], d["ty"], d["tz"]))]
+        pair_columns = {"id_i": d["id_i"], "id_j": d["id_j"], "dist": d["dist"], "force": force}
     try:
         force = pair_columns["force"]
         ids = pair_columns["id_i"], pair_columns["id_j"]
     except KeyError as e:
-        raise DumpError(f"{snap.path}: pair_columns needs {e.args[0]!r}") from None
+        raise DumpError(f"{h.path}: pair_columns needs {e.args[0]!r}") from None
     if len(force) != 3:
-        raise DumpError(f"{snap.path}: pair_columns 'force' needs three components, got {force!r}")
+        raise DumpError(f"{h.path}: pair_columns 'force' needs three components, got {force!r}")
     dist = col(pair_columns["dist"]) if pair_columns.get("dist") else None
     return col(ids[0]), col(ids[1]), dist, np.column_stack([col(c) for c in force])
 
 
-def _ids(a, path, step, what):
-    if a.size and (np.any(a != np.round(a)) or np.any(a < 1)):
-        k = int(np.argmax((a != np.round(a)) | (a < 1)))
-        raise DumpError(f"{path}: step {step}: {what} {float(a[k])!r} is not a positive integer id")
-    return a.astype(np.int64)
-
-
-def _index(frame, ids, path, step, what):
-    order = np.argsort(frame.ids)
-    s = frame.ids[order]
-    k = np.clip(np.searchsorted(s, ids), 0, max(s.size - 1, 0))
-    bad = (s[k] != ids) if s.size else np.ones(ids.shape, bool)
-    if np.any(bad):
-        raise DumpError(f"{path}: step {step}: {what} {int(ids[np.argmax(bad)])} is not in the "
-                        f"particle dump {frame.source}")
-    return order[k]
-
-
-def _with_contacts(frame, snap, pair_columns):
-    ii, jj, dist, F = _local_columns(snap, pair_columns)
-    if not np.isfinite(F).all():
-        raise DumpError(f"{snap.path}: step {snap.step}: a contact force is not finite")
-    i = _index(frame, _ids(ii, snap.path, snap.step, "patom1"), snap.path, snap.step, "patom1")
-    j = _index(frame, _ids(jj, snap.path, snap.step, "patom2"), snap.path, snap.step, "patom2")
+def _with_contacts(frame, h, data, pair_columns):
+    ii, jj, dist, F = _local_columns(h, data, pair_columns)
+    ids = liggghts._IdMap(frame.ids, frame.source, frame.step)
+    i, j = (ids.index(liggghts._integral(a, h.path, what, h.data_line), h.path, h.data_line, what)
+            for a, what in ((ii, "patom1"), (jj, "patom2")))
     keep = np.ones(i.size, bool)
     if dist is not None:          # neighbour-list pairs that do not touch (no 'cutoff radius')
         keep = dist < frame.radii[i] + frame.radii[j]
     return dataclasses.replace(frame, pair_i=i[keep], pair_j=j[keep], pair_force=F[keep],
-                               source=f"{frame.source}, {snap.path}")
+                               source=f"{frame.source}, {h.path}")
 
 
 def _with_walls(frame, wall_fixes):
@@ -133,25 +121,26 @@ def iter_frames(particles, contacts=None, walls=None, *, steps: Optional[Iterabl
                 dt: Optional[float] = None, wall_log=None, pair_columns=None, wall_fixes=None,
                 **_) -> Iterator:
     """Frames of LAMMPS dumps: particles (``dump custom``), pair contacts (``dump local``,
-    the recipe above or ``pair_columns``), wall contacts from the particle dump's
-    ``wall_fixes`` arrays.  ``walls`` (a separate wall file) is not a LAMMPS output: refused."""
+    the recipe above or ``pair_columns``; the contact frames of unwanted steps are skipped
+    unparsed), wall contacts from the particle dump's ``wall_fixes`` arrays.  ``walls`` (a
+    separate wall file) is not a LAMMPS output: refused."""
     if walls is not None:
         raise DumpError(f"{walls}: LAMMPS wall contacts come from the particle dump's fix "
                         "wall/gran 'contacts' columns (wall_fixes), not from a file")
     pframes = liggghts.iter_frames(particles, steps=steps, dt=dt, wall_log=wall_log)
-    if contacts is None:
-        for fr in pframes:
-            yield _with_walls(fr, wall_fixes) if wall_fixes else fr
-        return
-    local = liggghts.iter_dump_local(contacts)
-    pending = next(local, None)
-    for fr in pframes:
-        while pending is not None and pending.step < fr.step:
-            pending = next(local, None)
-        if pending is None or pending.step != fr.step:
-            raise DumpError(f"{contacts}: no contact frame at TIMESTEP {fr.step} (of {fr.source})")
-        fr = _with_contacts(fr, pending, pair_columns)
-        yield _with_walls(fr, wall_fixes) if wall_fixes else fr
+    cpaths = liggghts.expand_paths(contacts, "contact files") if contacts is not None else None
+
+    def gen():
+        cs = liggghts._Stream(cpaths, "local", "contact") if cpaths else None
+        try:
+            for fr in pframes:
+                if cs is not None:
+                    fr = _with_contacts(fr, *cs.find(fr.step, fr.source), pair_columns)
+                yield _with_walls(fr, wall_fixes) if wall_fixes else fr
+        finally:
+            if cs is not None:
+                cs.close()
+    return gen()
 
 
 list_steps = liggghts.list_steps
