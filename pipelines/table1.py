@@ -18,10 +18,10 @@ from pathlib import Path
 from cg.vtk import atomic_path
 
 from .config import QUANTITY_LABELS, TESTS, VARIANT_OF
+from .readme import ReadmeError, replace_block
 from .report import ROWS, VERDICTS, _pm, count_verdicts, headline, thesis_entry, verdict
 from .run import ENGINES, ROOT, result_dir
 
-START, END = "<!-- table1:start -->", "<!-- table1:end -->"
 # rows without a thesis number that Table 1 keeps beside the thesis' quantities
 EXTRA_ROWS = ("P", "sigma_zz_z", "u_x_z")
 
@@ -148,19 +148,10 @@ def render(rows, missing, size, runs=(), heading=True):
 
 def write_readme(readme: Path, block: str):
     """Replace the text between the table1 markers of ``readme`` by ``block`` (atomically)."""
-    readme = Path(readme)
     try:
-        text = readme.read_text()
-    except OSError as e:
-        raise Table1Error(f"{readme}: cannot read ({e.strerror or e})") from None
-    i, j = text.find(START), text.find(END)
-    if i < 0 or j < 0 or j < i or text.count(START) != 1 or text.count(END) != 1:
-        raise Table1Error(f"{readme}: needs exactly one '{START}' followed by one '{END}'")
-    new = text[: i + len(START)] + "\n" + block.rstrip("\n") + "\n" + text[j:]
-    if new != text:
-        with atomic_path(readme) as tmp:
-            Path(tmp).write_text(new)
-    return readme
+        return replace_block(readme, "table1", block)
+    except ReadmeError as e:
+        raise Table1Error(str(e)) from None
 
 
 def write(results="results", size="full", readme=None):

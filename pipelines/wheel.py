@@ -1,6 +1,6 @@
 """Vehicle on soil (thesis §3.2, §4.3, A.3; Figs. 20–21, 51–53, 95–96), end to end.
 
-    python -m pipelines.wheel [--size small|full] [--np N] [--runs runs] [--results results]
+    python -m pipelines.wheel [--size small|full|thesis] [--np N] [--runs runs] [--results results]
                               [--vars "-var NAME value ..."] [--width-d D] [--end-margin M]
                               [--force-sim] [--force-bed] [--force-cg] [--no-figures] [-q]
 
@@ -53,6 +53,12 @@ ROOT = Path(__file__).resolve().parent.parent
 SIMDIR = ROOT / "sims" / "liggghts"
 RUN_WHEEL = SIMDIR / "run_wheel.sh"
 TYRE_MESH = 5                              # wall-contact mesh index of the tyre (in.wheel)
+# bin walls in the wall-contact dumps (in.wheel): mesh index, normal axis, direction of the
+# push on the particles (+1: the wall pushes them towards +axis)
+BIN_WALLS = {"floor": (4, 2, +1), "side_ylo": (2, 1, +1), "side_yhi": (3, 1, -1)}
+# the bed's walls count as out of the fields when the wheel changes their normal stress by
+# less than this share of the mean contact pressure p (metrics "boundaries")
+WALL_CLEAR_OVER_P = 0.05
 SIM_MARKER = "pipeline_sim.json"
 WRITE_FIELDS = ("density", "velocity", "volume_fraction", "displacement", "stress", "pressure",
                 "strain", "strain_rate", "power_density")
@@ -67,6 +73,7 @@ MARGIN_TOP_R, MARGIN_BOTTOM_R = 4.8, 3.7
 SIZES = {
     "full": {"width_d": 1.5, "xhalf_rw": 1.6, "end_margin": 0.75},
     "small": {"width_d": 1.0, "xhalf_rw": 1.6, "end_margin": 0.12},
+    "thesis": {"width_d": 1.5, "xhalf_rw": 1.6, "end_margin": 1.2},
 }
 
 
@@ -303,6 +310,36 @@ def contact_patch(points, forces, radii):
     return out
 
 
+def wall_stress(frame, wall, x_range, other_range):
+    """Normal stress (compression positive, Pa) that the particles put on a window of one bin
+    wall, from the engine's wall contacts: the normal force components of the contacts whose
+    point lies in the window, summed, over the window's area.  ``wall`` is a key of
+    :data:`BIN_WALLS`; the window is ``x_range`` × ``other_range`` (y on the floor, z on a
+    side wall)."""
+    if frame is None or frame.wall_id is None:
+        return np.nan
+    mesh, axis, push = BIN_WALLS[wall]
+    j = 1 if axis == 2 else 2
+    m = frame.wall_id == mesh
+    pt, f = frame.wall_point[m], frame.wall_force[m]
+    k = ((pt[:, 0] >= x_range[0]) & (pt[:, 0] <= x_range[1])
+         & (pt[:, j] >= other_range[0]) & (pt[:, j] <= other_range[1]))
+    area = (x_range[1] - x_range[0]) * (other_range[1] - other_range[0])
+    return float(push * f[k, axis].sum() / area)
+
+
+def wall_windows(setup, xw, patch):
+    """The windows of the bin walls that the wheel at x = ``xw`` loads most: the floor under
+    the contact patch (its length × width about the wheel centre), and each side wall over
+    the patch length, from the floor to the bed surface."""
+    half_l = 0.5 * patch["length"] if np.isfinite(patch["length"]) else setup.RW
+    half_w = 0.5 * patch["width"] if np.isfinite(patch["width"]) else 0.5 * setup.WW
+    xr = (xw - half_l, xw + half_l)
+    return {"floor": (xr, (setup.yc - half_w, setup.yc + half_w)),
+            "side_ylo": (xr, (setup.z_floor, setup.zsurf)),
+            "side_yhi": (xr, (setup.z_floor, setup.zsurf))}
+
+
 class _WheelFrames(FrameAnalysis):
     """Every frame on both moving grids (written, or read back where already written), the
     window means and the per-frame records, on the per-frame driver of cg.driver."""
@@ -327,6 +364,7 @@ class _WheelFrames(FrameAnalysis):
                         for pl in ("xz", "yz")}
         self.means = {"xz": Mean(), "yz": Mean()}
         self.records, self.prof_frames, self.n_new = [], [], 0
+        self.frame0 = None
 
     def _items(self):
         from cg.io import iter_frames
@@ -343,6 +381,13 @@ class _WheelFrames(FrameAnalysis):
         xw, zw = setup.wheel_at(step)
         patch = contact_patch(*tyre_contacts(fr))
         win = setup.in_window(step)
+        if step == 0:
+            self.frame0 = fr
+        walls = {}
+        if win:
+            for name, (xr, other) in wall_windows(setup, xw, patch).items():
+                walls[f"wall_{name}_Pa"] = wall_stress(fr, name, xr, other)
+                walls[f"wall_{name}_before_Pa"] = wall_stress(self.frame0, name, xr, other)
         fs = {}
         for pl, g in (("xz", gxz), ("yz", gyz)):
             w = self.writers[pl]
@@ -362,7 +407,7 @@ class _WheelFrames(FrameAnalysis):
         self.records.append({
             "index": k, "step": step, "time": float(fr.time), "x_wheel": xw, "z_wheel": zw,
             "grid_xz_center_x": float(gxz.center[0]), "grid_yz_center_x": float(gyz.center[0]),
-            "in_window": win, **{f"patch_{a}": b for a, b in patch.items()}})
+            "in_window": win, **{f"patch_{a}": b for a, b in patch.items()}, **walls})
         if win:
             self.prof_frames.append(_profiles(setup, fs))
 
@@ -430,7 +475,9 @@ def frohlich_sigma_zz(depth, p, area, nu):
     4 hard, 5 medium, 6 soft soil)."""
     a2 = area / np.pi
     z = np.asarray(depth, float)
-    return -p * (1.0 - (z / np.sqrt(a2 + z**2)) ** nu)
+    c = z / np.sqrt(a2 + z**2)
+    with np.errstate(invalid="ignore"):             # above the interface (z < 0): NaN
+        return np.where(z >= 0, -p * (1.0 - np.abs(c) ** nu), np.nan)
 
 
 FROHLICH_NU = (3.0, 4.0, 5.0, 6.0)
@@ -512,6 +559,13 @@ def analyse(setup: Setup, cg):
     if prof0 is not None:
         frohlich["increment"] = frohlich_fit(prof_yz - prof0, depth, inter, Fz, A)
     checks = _checks(prof_yz, z, inter, depth)
+    boundaries = _boundaries(setup, win, p_mean, z_int, A)
+    if prof0 is not None and inter.any():
+        k = int(np.flatnonzero(inter)[0])           # the interval's lowest voxel, 3.7 r above the floor
+        boundaries["floor_cg"] = {"z_m": float(z[k]), "height_above_floor_m": float(z[k] - setup.z_floor),
+                                  "increment_Pa": float(-(prof_yz[k] - prof0[k])),
+                                  "increment_over_p": float(-(prof_yz[k] - prof0[k]) / p_mean),
+                                  "halfspace_over_p": float(-halfspace_sigma_zz(depth[k], p_mean, A) / p_mean)}
     halfspace = {
         "p_Pa": p_mean, "a_m": float(np.sqrt(A / np.pi)), "interval_z_m": [lo, hi],
         "interval_depth_m": [z_int - hi, z_int - lo],
@@ -522,7 +576,42 @@ def analyse(setup: Setup, cg):
                     "in_interval": inter},
     }
     return {"wheel": wheel, "patch": patch, "halfspace": halfspace, "frohlich": frohlich,
-            "checks": checks}
+            "checks": checks, "boundaries": boundaries}
+
+
+def _boundaries(setup, win, p, z_int, area):
+    """Do the bin's walls touch the fields?  The wheel's increment of the normal stress on the
+    floor under the contact patch and on each side wall beside it (window frames, against the
+    same wall windows in the bed before the wheel, step 0), over the mean contact pressure
+    p; the walls count as clear when every increment is below WALL_CLEAR_OVER_P · p.  The
+    floor's half-space value (an infinitely deep elastic bed at the floor's depth) is given
+    beside it."""
+    out = {"threshold_over_p": WALL_CLEAR_OVER_P, "p_Pa": p,
+           "definition": "normal stress on the wall (compression positive) from the engine's wall "
+                         "contacts in the window the wheel loads most (floor: under the contact "
+                         "patch; sides: over the patch length, floor to surface), window mean "
+                         "minus the same windows at step 0, over p"}
+    clear = True
+    for name in BIN_WALLS:
+        now = np.array([r.get(f"wall_{name}_Pa", np.nan) for r in win], float)
+        before = np.array([r.get(f"wall_{name}_before_Pa", np.nan) for r in win], float)
+        inc = now - before
+        if not np.isfinite(inc).any():
+            out[name] = None
+            clear = False
+            continue
+        n = int(np.isfinite(inc).sum())
+        d = {"stress_Pa": float(np.nanmean(now)), "before_Pa": float(np.nanmean(before)),
+             "increment_Pa": float(np.nanmean(inc)),
+             "increment_stderr_Pa": float(np.nanstd(inc) / np.sqrt(n)), "frames": n}
+        d["increment_over_p"] = d["increment_Pa"] / p
+        clear &= abs(d["increment_over_p"]) < WALL_CLEAR_OVER_P
+        out[name] = d
+    if out.get("floor"):
+        out["floor"]["halfspace_over_p"] = float(
+            -halfspace_sigma_zz(z_int - setup.z_floor, p, area) / p)
+    out["walls_clear"] = bool(clear)
+    return out
 
 
 def _agreement(cg_prof, ana, m, p, area, factor):
@@ -833,6 +922,32 @@ def render_report(data):
                   f"{fr['total']['nu_searched'][1]:g}): {fr['total']['nu_best']:g} for the total σ_zz"
                   + (f", {fr['increment']['nu_best']:g} for the wheel's increment" if fr.get("increment") else "")
                   + "."]
+    bd = m.get("boundaries") or {}
+    if bd:
+        L += ["", "## Do the bin's walls touch the fields?", "",
+              f"The wheel's increment of the normal stress on the bin walls (compression positive) from the "
+              f"engine's wall contacts: the floor under the contact patch, each side wall over the patch "
+              f"length from floor to surface; window mean minus the same windows at step 0, over "
+              f"p = {bd['p_Pa'] / 1e3:.3g} kPa.", "",
+              "| wall | before (kPa) | in window (kPa) | increment (kPa) | increment / p |", "|---|---|---|---|---|"]
+        for name in BIN_WALLS:
+            c = bd.get(name)
+            if not c:
+                L.append(f"| {name} | — | — | — | — |")
+                continue
+            L.append(f"| {name} | {c['before_Pa'] / 1e3:.3g} | {c['stress_Pa'] / 1e3:.3g} | "
+                     f"{c['increment_Pa'] / 1e3:.3g} ± {c['increment_stderr_Pa'] / 1e3:.2g} | "
+                     f"{_pct(c['increment_over_p'])} |")
+        fl = bd.get("floor") or {}
+        L += ["", (f"Walls clear of the fields (every |increment| < {100 * bd['threshold_over_p']:g} % of p): "
+                   f"**{'yes' if bd['walls_clear'] else 'no'}**.")
+              + (f" An infinitely deep elastic bed would carry {_pct(fl['halfspace_over_p'])} of p at the "
+                 f"floor's depth." if fl.get("halfspace_over_p") is not None else "")]
+        fc = bd.get("floor_cg")
+        if fc:
+            L += ["", f"CG: the wheel's σ_zz increment under it at {fc['height_above_floor_m'] * 1e3:.3g} mm above the "
+                      f"floor (the interval's lowest voxel) is {_pct(fc['increment_over_p'])} of p (half-space: "
+                      f"{_pct(fc['halfspace_over_p'])})."]
     L += ["", "## Checks", "",
           f"- σ_zz under the wheel compressive in the interval: {ch['compressive']}; decays with depth: "
           f"{ch.get('decays')} (from {ch.get('top_Pa', float('nan')) / 1e3:.3g} kPa to "
@@ -844,8 +959,10 @@ def render_report(data):
     L += ["", "VTK: `vtk/xz/cg.pvd`, `vtk/yz/cg.pvd` (every frame, moving grids; field data `wheel_center`), "
               "`vtk/{xz,yz}/cg_mean.vti` (window mean in wheel coordinates x' = x − x_wheel).", "",
           "## Caveats", "",
-          "- The tyre is scaled (particles are not): R, width and load scale with s, s² keeps the thesis' mean "
-          "contact pressure; the tread keeps its 5 cm at full size (1.4 mean particle diameters).",
+          ("- The thesis' tyre and load (s = 1); the width 0.6 R is ours (the thesis gives none)."
+           if abs(w["scale"] - 1.0) < 1e-9 else
+           "- The tyre is scaled (particles are not): R, width and load scale with s, s² keeps the thesis' mean "
+           "contact pressure; the tread keeps its 5 cm at full size (1.4 mean particle diameters)."),
           "- AGX's cohesion (an adhesive force with an adhesive overlap) has no LIGGGHTS equivalent: sjkr is "
           "matched on the 20 N pull-off force, so the cohesive overlap is 0.76 mm, not 0.01 mm (in.soil_bed).",
           "- The load is controlled at script level (no free-body mesh in LIGGGHTS 3.8): F_z fluctuates about "
@@ -862,12 +979,75 @@ def _pct(v):
     return "—" if v is None or not np.isfinite(v) else f"{100 * v:.1f} %"
 
 
+def _stamp(data):
+    c = data["run"]["code"] if "run" in data else data["code"]
+    commit = f"`{(c.get('commit') or 'unknown')[:12]}`" + (" (modified)" if c.get("dirty") else "")
+    return f"code {commit}, analysed {(data['run'] if 'run' in data else data)['analysed'][:10]}"
+
+
+def readme_block(data):
+    """The README's paragraph of measured numbers for one wheel run (``metrics.json``'s
+    contents), written by :func:`run` between the ``wheel-<size>`` markers."""
+    r, m = data["run"], data["metrics"]
+    w, pa, hs, fr, bd = m["wheel"], m["patch"], m["halfspace"], m.get("frohlich") or {}, m.get("boundaries") or {}
+    b = hs["areas"]["B"]
+    secs = [r.get("bed_seconds"), r.get("wheel_seconds"), r.get("cg_seconds")]
+    total = sum(v for v in secs if v is not None)
+    t = (f"bed {secs[0]:.0f} s, wheel {secs[1]:.0f} s, CG {secs[2]:.0f} s, {total / 60:.1f} min in all"
+         if None not in secs else "run times in `report.md`")
+    L = [f"Measured by `make wheel-test SIZE={r['size']}` ({r['n_particles']} spheres, "
+         f"{r['bin_m'][0]:.3g} × {r['bin_m'][1]:.3g} m bin, bed {r['z_surface_m']:.3g} m deep, tyre R = "
+         f"{r['RW']:.3g} m, {r['np']} ranks): {t}. "
+         f"Mean F_z {w['Fz_mean_N']:.4g} ± {w['Fz_sd_N']:.3g} N (target {w['load_target_N']:.4g} N), "
+         f"traction F_x/F_z = {w['traction_ratio']:.3f}, torque T_y = {w['Ty_mean_Nm']:.4g} N m, "
+         f"sinkage {w['sinkage_mean_m'] * 1e3:.3g} mm, contact patch {pa['area_m2']:.3g} m² "
+         f"({pa['length_m']:.3g} × {pa['width_m']:.3g} m). "
+         f"Time-averaged over {w['frames_in_window']} frames in the wheel's frame, σ_zz under the wheel "
+         f"against the elastic half-space under a uniformly loaded circle of the measured area "
+         f"(p = {hs['p_Pa'] / 1e3:.3g} kPa): RMS error {_pct(b['rms_error_over_p'])} of p over depths "
+         f"{hs['interval_depth_over_a'][0]:.2f}–{hs['interval_depth_over_a'][1]:.2f} a (mean relative error "
+         f"{_pct(b['mean_rel_error'])}"
+         + (f"; {_pct(b['increment']['mean_rel_error'])} with the bed's own stress before the wheel "
+            f"subtracted" if b.get("increment") else "") + ")."]
+    tot = fr.get("total") or {}
+    if tot:
+        rng = [tot["by_nu"][k]["rms_error_over_p"] for k in tot["by_nu"]]
+        L.append(f" Fröhlich's concentrated stress (Söhne's tyre model) fits best at ν = {tot['nu_best']:g} "
+                 f"(RMS {_pct(tot['best']['rms_error_over_p'])} of p; ν = 3–6: "
+                 f"{_pct(min(rng))}–{_pct(max(rng))})"
+                 + (f", the wheel's increment at ν = {fr['increment']['nu_best']:g}" if fr.get("increment") else "")
+                 + ".")
+    if bd:
+        parts = [f"{n.replace('_', ' ')} {_pct(bd[n]['increment_over_p'])}" for n in BIN_WALLS if bd.get(n)]
+        L.append(f" The wheel's increment of the bin walls' normal stress, over p: {', '.join(parts)} "
+                 f"(walls clear, below {100 * bd['threshold_over_p']:g} %: {'yes' if bd['walls_clear'] else 'no'})"
+                 + (f"; of the CG σ_zz just above the floor {_pct(bd['floor_cg']['increment_over_p'])} "
+                    f"(half-space {_pct(bd['floor_cg']['halfspace_over_p'])})" if bd.get("floor_cg") else "")
+                 + ".")
+    L.append(f" ({_stamp(data)}; `results/{Path(r['resdir']).name}/report.md`.)")
+    return "".join(L) + "\n"
+
+
+def readme_slip_block(data):
+    """The README's table of the slip series (``slip.json``'s contents)."""
+    slips = ",".join(f"{r['slip']:g}" for r in data["rows"])
+    L = [f"Measured by `make wheel-slip SIZE={data['size']} SLIPS={slips}`:", "",
+         "| slip | F_z (N) | F_x/F_z | T_y (N m) | sinkage (mm) | frames |", "|---|---|---|---|---|---|"]
+    for r in data["rows"]:
+        L.append(f"| {r['slip']:g} | {r['Fz_mean_N']:.4g} ± {r['Fz_sd_N']:.2g} | {r['traction_ratio']:.3f} | "
+                 f"{r['Ty_mean_Nm']:.4g} | {r['sinkage_mean_m'] * 1e3:.3g} | {r['frames_in_window']} |")
+    L += ["", f"({_stamp(data)}; each row's wheel log and metrics in `slip.json`.)"]
+    return "\n".join(L) + "\n"
+
+
 # ------------------------------------------------------------------------------------------
 # driver
 # ------------------------------------------------------------------------------------------
 def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=None,
         end_margin=None, force_sim=False, force_bed=False, force_cg=False, figures=True,
-        quiet=False, timeout=None, tag=""):
+        quiet=False, timeout=None, tag="", readme=None):
+    """One wheel run end to end; with ``readme``, its numbers also replace the README's
+    ``wheel-<size>`` block."""
     runs, results = Path(runs).resolve(), Path(results).resolve()
     rundir = runs / f"wheel_{size}{tag}"
     beddir = runs / "samples" / f"soil_bed_{size}"
@@ -904,6 +1084,8 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
     from cg.vtk import atomic_path
     with atomic_path(resdir / "report.md") as tmp:
         Path(tmp).write_text(render_report(_clean(data)))
+    if readme is not None:
+        _write_readme(readme, f"wheel-{size}", readme_block(_clean(data)))
     if not quiet:
         b = res["halfspace"]["areas"]["B"]
         print(f"wheel ({size}): {run_info['n_particles']} spheres, {cg['frames_in_window']} frames averaged; "
@@ -917,8 +1099,17 @@ SLIP_KEYS = ("Fz_mean_N", "Fz_sd_N", "Fx_mean_N", "Ty_mean_Nm", "traction_ratio"
              "sinkage_mean_m", "sinkage_end_m")
 
 
+def _write_readme(readme, name, block):
+    from .readme import ReadmeError, replace_block
+    try:
+        replace_block(readme, name, block)
+    except ReadmeError as e:
+        raise PipelineError(f"{e} (results are written; --no-readme skips the README)") from None
+    log.info("%s: block %s rewritten", readme, name)
+
+
 def run_slips(slips, size="full", np_=2, runs="runs", results="results", vars_=None,
-              quiet=False, timeout=None, figures=True):
+              quiet=False, timeout=None, figures=True, readme=None):
     """The wheel at each slip (one bed, one run and result folder per slip: ``_slip<s>``),
     and sinkage, traction F_x/F_z and torque against slip: ``results/wheel[-small]-slip/``
     ``slip.json``, ``report.md`` and ``wheel_slip.png``, each number with the wheel log
@@ -973,13 +1164,16 @@ def run_slips(slips, size="full", np_=2, runs="runs", results="results", vars_=N
         with atomic_path(out / "wheel_slip.png") as tmp:
             fig.savefig(tmp, dpi=120, format="png")
         plt.close(fig)
+    if readme is not None:
+        _write_readme(readme, f"wheel-slip-{size}", readme_slip_block(_clean(data)))
     return data
 
 
 def make_parser():
     ap = argparse.ArgumentParser(prog="python -m pipelines.wheel", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--size", choices=("small", "full"), default="full")
+    ap.add_argument("--size", choices=tuple(SIZES), default="full",
+                    help="small (smoke test), full (tyre scaled by 0.5) or thesis (the thesis' tyre and load)")
     ap.add_argument("--np", type=int, default=2, dest="np_")
     ap.add_argument("--runs", default="runs")
     ap.add_argument("--results", default="results")
@@ -994,6 +1188,10 @@ def make_parser():
     ap.add_argument("--slips", default=None,
                     help="comma-separated slips, e.g. 0.05,0.1,0.2: one run each and the "
                     "sinkage, traction and torque against slip (results/wheel-slip)")
+    ap.add_argument("--readme", default=str(ROOT / "README.md"),
+                    help="README whose wheel-<size> (or wheel-slip-<size>) block gets this run's "
+                    "numbers (not at small size)")
+    ap.add_argument("--no-readme", action="store_true", help="leave the README alone")
     ap.add_argument("-q", "--quiet", action="store_true")
     return ap
 
@@ -1001,6 +1199,7 @@ def make_parser():
 def main(argv=None):
     a = make_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING if a.quiet else logging.INFO, format="%(message)s")
+    readme = None if (a.no_readme or a.size == "small") else a.readme
     try:
         if a.slips:
             try:
@@ -1008,10 +1207,10 @@ def main(argv=None):
             except ValueError:
                 raise PipelineError(f"--slips: numbers separated by commas, got {a.slips!r}") from None
             run_slips(slips, a.size, a.np_, a.runs, a.results, a.vars, a.quiet, a.timeout,
-                      not a.no_figures)
+                      not a.no_figures, readme=readme)
             return 0
         run(a.size, a.np_, a.runs, a.results, a.vars, a.width_d, a.end_margin, a.force_sim,
-            a.force_bed, a.force_cg, not a.no_figures, a.quiet, a.timeout)
+            a.force_bed, a.force_cg, not a.no_figures, a.quiet, a.timeout, readme=readme)
     except PipelineError as e:
         print(f"pipelines.wheel: error: {e}", file=sys.stderr)
         return 2

@@ -188,8 +188,10 @@ def test_wheel_against_slip(small):
     from pipelines import wheel
 
     base, _ = small
+    readme = base / "README.md"
+    readme.write_text("<!-- wheel-slip-small:start -->\n<!-- wheel-slip-small:end -->\n")
     d = wheel.run_slips([0.3, 0.05], size="small", np_=1, runs=base / "runs",
-                        results=base / "results", quiet=True)
+                        results=base / "results", quiet=True, readme=readme)
     rows = d["rows"]
     assert [r["slip"] for r in rows] == [0.05, 0.3]
     for r in rows:
@@ -201,5 +203,83 @@ def test_wheel_against_slip(small):
     out = base / "results" / "wheel-small-slip"
     assert (out / "wheel_slip.png").stat().st_size > 10_000
     assert "| 0.3 |" in (out / "report.md").read_text()
+    block = readme.read_text()                      # the README's table, written from slip.json
+    assert "SLIPS=0.05,0.3" in block
+    for r in rows:
+        assert f"| {r['slip']:g} | {r['Fz_mean_N']:.4g} ± {r['Fz_sd_N']:.2g} | {r['traction_ratio']:.3f} |" in block
     with pytest.raises(wheel.PipelineError, match="distinct values"):
         wheel.run_slips([0.1, 0.1], size="small", runs=base / "runs", results=base / "results")
+
+
+def test_wall_stress_known_answer():
+    """The bin walls' normal stress in a window from wall contacts: the normal components of
+    the contacts inside the window over its area, compression positive on every wall."""
+    from types import SimpleNamespace
+
+    from pipelines.wheel import BIN_WALLS, wall_stress
+
+    fr = SimpleNamespace(
+        wall_id=np.array([BIN_WALLS["floor"][0]] * 3 + [BIN_WALLS["side_ylo"][0], BIN_WALLS["side_yhi"][0], 5]),
+        wall_point=np.array([[0.1, 0.0, 0.0], [0.3, 0.05, 0.0], [0.1, 0.5, 0.0],
+                             [0.1, -0.4, 0.1], [0.1, 0.4, 0.1], [0.1, 0.0, 0.0]]),
+        wall_force=np.array([[0, 0, 10.0], [0, 0, 20.0], [0, 0, 40.0],
+                             [0, 5.0, 0], [0, -7.0, 0], [0, 0, -100.0]]))
+    # floor window x 0–0.2, y ±0.1: the first contact only (the tyre's is another mesh)
+    assert wall_stress(fr, "floor", (0.0, 0.2), (-0.1, 0.1)) == pytest.approx(10.0 / 0.04)
+    assert wall_stress(fr, "floor", (0.0, 0.4), (-0.1, 0.1)) == pytest.approx(30.0 / 0.08)
+    # side walls: x 0–0.2 by z 0–0.5; ylo pushes particles towards +y, yhi towards −y
+    assert wall_stress(fr, "side_ylo", (0.0, 0.2), (0.0, 0.5)) == pytest.approx(5.0 / 0.1)
+    assert wall_stress(fr, "side_yhi", (0.0, 0.2), (0.0, 0.5)) == pytest.approx(7.0 / 0.1)
+    assert wall_stress(fr, "side_yhi", (0.0, 0.2), (0.2, 0.5)) == 0.0
+    assert np.isnan(wall_stress(None, "floor", (0.0, 0.2), (-0.1, 0.1)))
+
+
+def test_wheel_boundaries_measured(small):
+    """metrics "boundaries": the wheel's increment of the floor's and the side walls' normal
+    stress, window frames against step 0, and a verdict that follows from the threshold.
+    Measured at small size: the side walls hold 12–15 kPa of locked-in pre-stress before the
+    wheel; increments below 1 % of p (p = 174 kPa)."""
+    _, data = small
+    bd = data["metrics"]["boundaries"]
+    n = data["metrics"]["wheel"]["frames_in_window"]
+    incs = []
+    for name in ("floor", "side_ylo", "side_yhi"):
+        c = bd[name]
+        assert c["frames"] == n
+        assert c["increment_Pa"] == pytest.approx(c["stress_Pa"] - c["before_Pa"])
+        assert c["increment_over_p"] == pytest.approx(c["increment_Pa"] / bd["p_Pa"])
+        incs.append(abs(c["increment_over_p"]))
+    for name in ("side_ylo", "side_yhi"):
+        assert bd[name]["before_Pa"] > 1e3          # the bed presses on its side walls
+    assert bd["walls_clear"] == all(v < bd["threshold_over_p"] for v in incs)
+    fc = bd["floor_cg"]
+    assert fc["height_above_floor_m"] > 0 and np.isfinite(fc["increment_over_p"])
+    assert 0 < fc["halfspace_over_p"] < 1
+
+
+def test_wheel_readme_block(small, tmp_path):
+    """The README's wheel numbers are written by the pipeline: the block between the markers
+    takes the run's numbers, the rest of the file stays; a README without the markers is one
+    error naming the file."""
+    from pipelines import wheel
+    from pipelines.jsonio import clean
+
+    _, data = small
+    d = clean(data)
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n<!-- wheel-small:start -->\nold\n<!-- wheel-small:end -->\ntail\n")
+    wheel._write_readme(readme, "wheel-small", wheel.readme_block(d))
+    text = readme.read_text()
+    assert text.startswith("intro\n<!-- wheel-small:start -->\n") and text.endswith("<!-- wheel-small:end -->\ntail\n")
+    assert "old" not in text
+    w = d["metrics"]["wheel"]
+    assert f"Mean F_z {w['Fz_mean_N']:.4g} ± {w['Fz_sd_N']:.3g} N" in text
+    assert f"F_x/F_z = {w['traction_ratio']:.3f}" in text
+    b = d["metrics"]["halfspace"]["areas"]["B"]
+    assert f"RMS error {100 * b['rms_error_over_p']:.1f} % of p" in text
+    assert f"ν = {d['metrics']['frohlich']['total']['nu_best']:g}" in text
+    bare = tmp_path / "bare.md"
+    bare.write_text("no markers\n")
+    with pytest.raises(wheel.PipelineError, match="bare.md: needs exactly one"):
+        wheel._write_readme(bare, "wheel-small", "x")
+    assert bare.read_text() == "no markers\n"

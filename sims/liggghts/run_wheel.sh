@@ -1,14 +1,15 @@
 #!/bin/bash
 # run_wheel.sh -- the vehicle-on-soil test (thesis §3.2): soil bed, then the driven wheel.
 #
-#   sims/liggghts/run_wheel.sh bed|wheel [SIZE=small|full] [OUT=dir] [BED=dir] [NP=n]
+#   sims/liggghts/run_wheel.sh bed|wheel [SIZE=small|full|thesis] [OUT=dir] [BED=dir] [NP=n]
 #                              [TIMEOUT=seconds] [VARS="-var NAME value ..."]
 #
 #   bed    make the pre-stressed soil bed (in.soil_bed) in OUT
 #          (default <repo>/runs/samples/soil_bed_<SIZE>)
 #   wheel  drive the wheel over the bed in BED (default <repo>/runs/samples/soil_bed_<SIZE>,
 #          made first if BED/sample.restart is missing) into OUT (default <repo>/runs/wheel_<SIZE>)
-#   SIZE   small (default, ~550 spheres) | full (~33 k spheres); inc/wheel_size_<SIZE>.in
+#   SIZE   small (default, ~550 spheres) | full (~33 k spheres, tyre scaled by 0.5) |
+#          thesis (~148 k spheres, the thesis' tyre and load); inc/wheel_size_<SIZE>.in
 #   NP     MPI ranks (default 1; >1 uses mpirun, root-safe)
 #   VARS   LIGGGHTS index-variable overrides; the geometry ones (LX LY HBED PHIBED PHI0 RW WW
 #          TREAD NLUG) are passed to make_wheel.py too.  A bed made with other VARS than the
@@ -20,7 +21,7 @@
 set -euo pipefail
 SIMDIR="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 ROOT="$(cd "$SIMDIR/../.." && pwd)"
-WHAT="${1:?usage: run_wheel.sh bed|wheel [SIZE=small|full] [OUT=dir] [BED=dir] [NP=n] [TIMEOUT=s] [VARS=...]}"; shift
+WHAT="${1:?usage: run_wheel.sh bed|wheel [SIZE=small|full|thesis] [OUT=dir] [BED=dir] [NP=n] [TIMEOUT=s] [VARS=...]}"; shift
 SIZE=small; OUT=""; BED=""; NP=1; TIMEOUT=86400; VARS=""
 for kv in "$@"; do
   case "$kv" in
@@ -28,7 +29,7 @@ for kv in "$@"; do
     *) echo "run_wheel.sh: unknown argument '$kv'" >&2; exit 2 ;;
   esac
 done
-case "$SIZE" in small|full) ;; *) echo "run_wheel.sh: SIZE must be small or full" >&2; exit 2 ;; esac
+case "$SIZE" in small|full|thesis) ;; *) echo "run_wheel.sh: SIZE must be small, full or thesis" >&2; exit 2 ;; esac
 LIGGGHTS="${LIGGGHTS:-liggghts}"
 PY="${PYTHON:-python3}"
 SIZEFILE="$SIMDIR/inc/wheel_size_$SIZE.in"
