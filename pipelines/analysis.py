@@ -341,6 +341,11 @@ PROMOTIONS = (
      "P_CG(z), walls' domain and renormalised sums, vs p_top + ρ g (z_top − z) (Eq. 15)"),
     ("P_t", "P_t_corrected", "P_t_slab",
      "P_CG(z_probe), walls' domain and renormalised sums, vs Eq. (15) at the end"),
+    ("rho", "rho_region", "rho_as_thesis",
+     "ρ_CG vs the exact density of the bulk (sphere material in the middle of the box / its volume): like with like in region"),
+    ("tr_eps", "tr_eps_region", "tr_eps_as_thesis",
+     "det F − 1 (Lagrangian) vs the bulk's volume strain from exact densities, ρ_ex(0)/ρ_ex(t) − 1: "
+     "like with like in region"),
     ("tr_eps", "tr_eps_lagrangian", "tr_eps_as_thesis",
      "det F − 1 (Lagrangian, F = ∂x/∂X) vs ΔV/V0 (Eq. 7): like with like"),
     ("eps_xx", "eps_xx_sample", "eps_xx_as_thesis",
@@ -394,15 +399,109 @@ def _iso_extras(ctx, s, R, m, prof, k_u, k_v, margin, t_from, t_to):
         for name in ("corrected", "averaged"):
             m[f"{key}_{name}"] = st[name]
         prof[key]["variants"] = pl
-    steps, times, F, E = nearwall.lagrangian_series(ctx.read_frames(list(map(int, s.step))),
-                                                    ctx.reference, ctx.kernel, ctx.grid, c0, L0,
-                                                    REGION_FRAC)
+    region = {}
+    frames_all = _tap_region_density(ctx, s, R, region, ctx.read_frames(list(map(int, s.step))))
+    steps, times, F, E = nearwall.lagrangian_series(frames_all, ctx.reference, ctx.kernel, ctx.grid,
+                                                    c0, L0, REGION_FRAC)
+    _rho_region(ctx, s, R, m, region, t_from, t_to)
     dV = np.linalg.det(F) - 1.0
     m["tr_eps_lagrangian"] = M.series_error(t, dV, R["tr_eps"], t_from, t_to)
     m["tr_eps_lagrangian"]["note"] = "det F − 1 (F = ∂x/∂X, kernels at X) vs ΔV/V0"
+    _tr_eps_region(m, s, region, dV, t_from, t_to)
     s.avg["F_lagrangian"], s.avg["eps_lagrangian"] = F, E
     if ctx.read_frames_contacts is not None:
         _iso_windowed(ctx, s, m, prof, k_v, margin, t_from)
+
+
+def _slab_region(ctx, c, L):
+    """The slab's central region for walls' box centre ``c`` and lengths ``L``: the middle
+    REGION_FRAC in x and z, the slab's voxel layers in y."""
+    h = 0.5 * REGION_FRAC * np.asarray(L, float)
+    y0, y1 = float(ctx.grid.bounds[1, 0]), float(ctx.grid.bounds[1, 1])
+    return (np.array([c[0] - h[0], y0, c[2] - h[2]]), np.array([c[0] + h[0], y1, c[2] + h[2]]))
+
+
+def _bulk_region(c, L):
+    """The bulk box: the middle REGION_FRAC of the walls' box along all three axes (it moves
+    with the walls' affine motion)."""
+    h = 0.5 * REGION_FRAC * np.asarray(L, float)
+    return np.asarray(c, float) - h, np.asarray(c, float) + h
+
+
+def _exact_density(fr, box):
+    lo, hi = box
+    return ref.mass_in_box(fr.positions, fr.radii, fr.masses, lo, hi) / float(np.prod(hi - lo))
+
+
+def _tap_region_density(ctx, s, R, out, frames):
+    """Pass ``frames`` through, recording in ``out`` each one's exact densities (sphere
+    material inside over the volume, :func:`references.mass_in_box`) of the bulk box and of
+    the slab's central region; ``out["reference"]``: the same of the reference frame."""
+    pos = {int(st): k for k, st in enumerate(s.step)}
+    wl = ctx.wall_log
+    row = ref.rows_at_steps(wl, [int(ctx.reference.step)])[0]
+    c0, L0 = ref.box_center(wl)[row], ref.box_lengths(wl)[row]
+    out["reference"] = (_exact_density(ctx.reference, _bulk_region(c0, L0)),
+                        _exact_density(ctx.reference, _slab_region(ctx, c0, L0)))
+    for fr in frames:
+        k = pos.get(int(fr.step))
+        if k is not None:
+            c, L = R["c"][k], R["L"][k]
+            out[k] = (_exact_density(fr, _bulk_region(c, L)), _exact_density(fr, _slab_region(ctx, c, L)))
+        yield fr
+
+
+#: the region behind the like-with-like ρ and tr ε rows, and the other one reported beside it
+REGION_NOTE = ("exact densities (sphere material inside over the volume; caps exact, spheres at an "
+               "edge on a lattice) of the bulk box, the middle REGION_FRAC of the walls' box along "
+               "all three axes; 'slab': the same of the slab's central region (its voxel layers in "
+               "y), a few hundred spheres thick of 2.25 d, whose exact density is the noisier "
+               "reference")
+
+
+def _region_series(s, region):
+    t = s.time
+    if "reference" not in region or any(k not in region for k in range(len(t))):
+        return None
+    return (np.array([region[k][0] for k in range(len(t))]),
+            np.array([region[k][1] for k in range(len(t))]))
+
+
+def _rho_region(ctx, s, R, m, region, t_from, t_to):
+    """ρ_CG of the central region against the exact density of the bulk box (like with like
+    in region: M/V of the walls' box counts the looser wall layers); ``bulk_over_box``, the
+    exact bulk density over M/V − 1, is what the thesis-style comparison measures besides the
+    CG."""
+    ser = _region_series(s, region)
+    if ser is None:
+        return
+    bulk, slab = ser
+    t = s.time
+    e = M.series_error(t, s.avg["rho"], bulk, t_from, t_to)
+    sl = M.series_error(t, s.avg["rho"], slab, t_from, t_to)
+    w = M.window(t, t_from, t_to)
+    e["bulk_over_box"] = float(np.mean(bulk[w] / R["rho"][w] - 1.0)) if w.any() else None
+    e["slab"] = {k: sl[k] for k in ("mean_abs", "std_abs", "bias", "max_abs")}
+    e["note"] = REGION_NOTE
+    m["rho_region"] = e
+
+
+def _tr_eps_region(m, s, region, dV, t_from, t_to):
+    """det F − 1 of the Lagrangian central average against the volume strain of the bulk's
+    material from exact densities, ρ_ex(0)/ρ_ex(t) − 1 (the bulk box moves with the walls'
+    affine motion, and carries the same material but for what the non-affine motion moves
+    across its faces): like with like in region, where ΔV/V0 of the walls' box counts the
+    looser wall layers."""
+    ser = _region_series(s, region)
+    if ser is None:
+        return
+    bulk, slab = ser
+    b0, s0 = region["reference"]
+    e = M.series_error(s.time, dV, b0 / bulk - 1.0, t_from, t_to)
+    sl = M.series_error(s.time, dV, s0 / slab - 1.0, t_from, t_to)
+    e["slab"] = {k: sl[k] for k in ("mean_abs", "std_abs", "bias", "max_abs")}
+    e["note"] = "det F − 1 (F = ∂x/∂X, kernels at X) vs ρ_ex(0)/ρ_ex(t) − 1; " + REGION_NOTE
+    m["tr_eps_region"] = e
 
 
 def _iso_windowed(ctx, s, m, prof, k_v, margin, t_from):

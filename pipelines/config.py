@@ -150,6 +150,9 @@ QUANTITY_LABELS = {
     "P_z_slab": "P_CG(z) on the slab, plain kernel, vs Eq. (15)",
     "P_t_slab": "P_CG(z_probe) on the slab, plain kernel, vs Eq. (15) at the end",
     "tr_eps_as_thesis": "tr ε_CG (Eulerian) vs ΔV/V0, as the thesis compared them",
+    "rho_as_thesis": "ρ_CG (central region) vs M/V (wall box), as the thesis compared them",
+    "rho_region": "ρ_CG vs the exact density of the bulk (middle of the box): like with like in region",
+    "tr_eps_region": "det F − 1 vs the bulk's volume strain from exact densities: like with like in region",
     "eps_xx_as_thesis": "ε_xx,CG (Eulerian) vs (L−L0)/L0, as the thesis compared them",
     "eps_yy_as_thesis": "ε_yy,CG (Eulerian) vs (L−L0)/L0, as the thesis compared them",
     "eps_zz_as_thesis": "ε_zz,CG (Eulerian) vs (L−L0)/L0, as the thesis compared them",
@@ -180,5 +183,7 @@ VARIANT_OF = {"u_x_corrected": "u_x", "v_x_corrected": "v_x", "u_x_averaged": "u
               "eps_xz_sample": "eps_xz",
               "v_x_slab": "v_x", "tr_eps_rate_instantaneous": "tr_eps_rate",
               "S_instantaneous": "S", "P_z_slab": "P_z", "P_t_slab": "P_t",
-              "tr_eps_as_thesis": "tr_eps", "eps_xx_as_thesis": "eps_xx",
+              "tr_eps_as_thesis": "tr_eps", "rho_as_thesis": "rho", "rho_region": "rho",
+              "tr_eps_region": "tr_eps",
+              "eps_xx_as_thesis": "eps_xx",
               "eps_yy_as_thesis": "eps_yy", "eps_zz_as_thesis": "eps_zz"}

@@ -125,6 +125,46 @@ def density(log, total_mass) -> np.ndarray:
     return float(total_mass) / box_volume(log)
 
 
+#: points per sphere diameter of the lattice that measures the part inside a box of the spheres
+#: that cross two or more of its faces (midpoint rule, unbiased, error < 1.5 % of such a sphere)
+BOX_LATTICE_N = 24
+
+
+def _unit_ball_lattice(n=BOX_LATTICE_N):
+    u = (np.arange(n) + 0.5) / n * 2.0 - 1.0
+    p = np.stack(np.meshgrid(u, u, u, indexing="ij"), -1).reshape(-1, 3)
+    return p[(p * p).sum(1) <= 1.0]
+
+
+def mass_in_box(positions, radii, masses, lo, hi, n=BOX_LATTICE_N, chunk=64):
+    """Mass of the spheres' material inside the box [lo, hi]: each sphere's mass times the share
+    of its volume inside.  Wholly inside: 1; wholly outside: 0; cut by one face: the cap,
+    h² (3r − h) / (4 r³) for the height h inside (exact); cut by two or more faces (near an
+    edge of the box): measured on a lattice of ``n`` points per diameter.  The exact density
+    of a region, for comparing the CG density like with like in region."""
+    x = np.asarray(positions, float).reshape(-1, 3)
+    r = np.asarray(radii, float).reshape(-1)
+    m = np.asarray(masses, float).reshape(-1)
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    below, above = x - r[:, None] < lo, x + r[:, None] > hi          # crosses the lo / hi face
+    outside = np.any((x + r[:, None] <= lo) | (x - r[:, None] >= hi), axis=1)
+    ncut = below.sum(1) + above.sum(1)
+    total = float(m[~outside & (ncut == 0)].sum())
+    one = np.flatnonzero(~outside & (ncut == 1))
+    if one.size:
+        b, a = below[one], above[one]
+        h = np.where(b, x[one] + r[one, None] - lo, 0.0).sum(1) + np.where(a, hi - (x[one] - r[one, None]), 0.0).sum(1)
+        ro = r[one]
+        total += float(np.dot(m[one], h * h * (3 * ro - h) / (4 * ro**3)))
+    many = np.flatnonzero(~outside & (ncut >= 2))
+    pts = _unit_ball_lattice(n)
+    for k in range(0, many.size, chunk):
+        c = many[k:k + chunk]
+        q = x[c, None, :] + r[c, None, None] * pts[None]
+        total += float(np.dot(m[c], np.all((q >= lo) & (q <= hi), axis=2).mean(axis=1)))
+    return total
+
+
 # ---------------------------------------------------------------------------------------------
 # strain, strain rate, power
 # ---------------------------------------------------------------------------------------------

@@ -17,7 +17,8 @@ from .jsonio import clean as _clean, jdefault as _jdefault
 # metric keys reported per kind, in order (headline first); all have mean_abs ± std_abs
 ROWS = {
     "iso": ["rho", "P", "tr_eps", "tr_eps_rate", "S", "u_x", "v_x", "boundary_distance_r",
-            "tr_eps_lagrangian", "tr_eps_as_thesis", "tr_eps_rate_instantaneous", "S_instantaneous", "u_x_slab",
+            "rho_as_thesis", "tr_eps_lagrangian", "tr_eps_as_thesis", "tr_eps_rate_instantaneous",
+            "S_instantaneous", "u_x_slab",
             "u_x_corrected", "u_x_averaged", "v_x_slab", "v_x_corrected", "v_x_averaged",
             "tr_eps_rate_window", "S_window", "v_x_window",
             "tr_eps_rate_displacement", "S_displacement", "v_x_displacement",
@@ -319,11 +320,28 @@ def _details(spec, m, r):
             L.append(f"- Lagrangian description (kernels at the reference positions): det F − 1 against "
                      f"ΔV/V0 {100 * e['mean_abs']:.2f} % ± {100 * e['std_abs']:.2f} % (tr ε, Eulerian, "
                      f"against the same: {100 * eul['mean_abs']:.2f} %).")
+            reg = m.get("tr_eps") if (m.get("tr_eps") or {}).get("promoted_from") == "tr_eps_region" else None
+            if reg and reg.get("mean_abs") is not None:
+                L.append(f"- Like with like in region: det F − 1 against the bulk's volume strain from exact "
+                         f"densities, ρ_ex(0)/ρ_ex(t) − 1 of the middle of the box (it moves with the walls) "
+                         f"{100 * reg['mean_abs']:.2f} % ± {100 * reg['std_abs']:.2f} % (signed "
+                         f"{100 * reg['bias']:+.2f} %); against the same of the slab's central region "
+                         f"{100 * reg['slab']['mean_abs']:.2f} % (signed {100 * reg['slab']['bias']:+.2f} %). "
+                         f"ΔV/V0 of the wall box counts the looser wall layers too.")
         for k, lab in (("sigma_offdiag_ratio", "σ_ij (i≠j) / mean |σ_ii|"),
                        ("eps_offdiag_ratio", "ε_ij (i≠j) / mean |ε_ii|")):
             if m.get(k) is not None:
                 L.append(f"- {lab} over the window: {100 * m[k]:.2f} % (analytically 0; thesis: "
                          f"\"a few percent\" for σ).")
+        e = m.get("rho")
+        if e and e.get("bulk_over_box") is not None:
+            th = m.get("rho_as_thesis") or {}
+            L.append(f"- Density, like with like in region: ρ_CG of the central region against the exact density "
+                     f"of the middle of the box {100 * e['mean_abs']:.2f} % ± {100 * e['std_abs']:.2f} % (against "
+                     f"that of the slab's central region {100 * e['slab']['mean_abs']:.2f} %); against M/V of the "
+                     f"wall box (the thesis' reference) {100 * th.get('mean_abs', float('nan')):.2f} %. The exact "
+                     f"density of the middle of the box is {100 * e['bulk_over_box']:+.2f} % above M/V: the "
+                     f"packing is looser at the walls, and that, not the CG, is the error against M/V.")
         for k in ("rho", "P", "tr_eps", "tr_eps_rate", "S"):
             if k in m and m[k].get("bias") is not None:
                 L.append(f"- `{k}`: signed mean error {100 * m[k]['bias']:+.2f} %, max {100 * m[k]['max_abs']:.2f} %, "

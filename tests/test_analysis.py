@@ -270,3 +270,37 @@ def test_offdiag_ratio_and_band_profile():
     np.testing.assert_allclose(prof, x + np.mean(z[np.abs(z) <= 0.5] ** 2))
     assert analysis.first_at_or_after([0.1, 0.2, 0.3], 0.25) == 2
     assert analysis.first_at_or_after([0.1, 0.2, 0.3], 0.5) == 2
+
+
+def test_mass_in_box_known_answers():
+    """The exact region density behind the like-with-like ρ row: spheres wholly inside or out
+    count 1 or 0, a sphere cut through its centre ½, a corner ¼ or ⅛ (lattice), a cap of
+    height h its share π h² (3r − h)/3 of the sphere, an edge cut into two caps' share (the
+    lattice's error < 1.5 % of one sphere), and many random spheres split between two boxes that
+    tile their domain add up to the total."""
+    from pipelines.references import mass_in_box
+
+    r = 0.02
+    one = ([[0.0, 0.0, 0.0]], [r], [2.0])
+    assert mass_in_box(*one, [-1, -1, -1], [1, 1, 1]) == 2.0
+    assert mass_in_box(*one, [0.5, 0.5, 0.5], [1, 1, 1]) == 0.0
+    assert mass_in_box(*one, [-1, -1, 0.0], [1, 1, 1]) == pytest.approx(1.0, abs=1e-12)
+    assert mass_in_box(*one, [0.0, 0.0, -1], [1, 1, 1]) == pytest.approx(0.5, abs=1e-12)
+    assert mass_in_box(*one, [0.0, 0.0, 0.0], [1, 1, 1]) == pytest.approx(0.25, abs=1e-12)
+    for h in (0.004, 0.013, 0.031):
+        cap = np.pi * h * h * (3 * r - h) / 3 / (4 / 3 * np.pi * r**3)
+        assert mass_in_box(*one, [-1, -1, r - h], [1, 1, 1]) == pytest.approx(2 * cap, rel=1e-12)
+        assert mass_in_box(*one, [-1, -1, -1], [1, 1, h - r]) == pytest.approx(2 * cap, rel=1e-12)
+    # two faces that do not meet inside the sphere's reach: the caps add (lattice)
+    two = mass_in_box(*one, [-1, -1, -r / 2], [1, 1, r / 2])
+    cap = np.pi * (r / 2) ** 2 * (3 * r - r / 2) / 3 / (4 / 3 * np.pi * r**3)
+    assert two == pytest.approx(2 * (1 - 2 * cap), abs=2 * 0.015)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0.0, 1.0, (400, 3))
+    rad = rng.uniform(0.01, 0.03, 400)
+    m = rng.uniform(0.5, 1.5, 400)
+    lo, mid, hi = np.array([-1.0, -1, -1]), np.array([0.43, 2, 2]), np.array([2.0, 2, 2])
+    a = mass_in_box(x, rad, m, lo, mid)
+    b = mass_in_box(x, rad, m, np.array([0.43, -1, -1]), hi)
+    assert a + b == pytest.approx(m.sum(), rel=1e-12)
+    assert 0.3 * m.sum() < a < 0.55 * m.sum()

@@ -113,3 +113,19 @@ def test_particle_affine_strain_of_a_region():
     assert e_left[1] == pytest.approx(a, abs=1e-12) and n_left == 12 ** 3 // 2
     e_all, n_all = nearwall.particle_affine_strain(moved, ref)
     assert e_all[1] == pytest.approx(0.5 * (a + b), abs=2e-4) and n_all == 12 ** 3
+
+
+def test_promote_takes_the_region_rows_and_keeps_the_rest_beside():
+    """ρ and tr ε take the like-with-like-in-region rows (exact bulk densities); the thesis'
+    comparisons go to *_as_thesis and the Lagrangian det F − 1 vs ΔV/V0 stays as it is."""
+    from pipelines.analysis import promote
+
+    m = {"rho": {"mean_abs": 0.025}, "rho_region": {"mean_abs": 0.001},
+         "tr_eps": {"mean_abs": 0.037}, "tr_eps_region": {"mean_abs": 0.017},
+         "tr_eps_lagrangian": {"mean_abs": 0.03}}
+    promote(m)
+    assert m["rho"]["promoted_from"] == "rho_region" and m["rho_as_thesis"] == {"mean_abs": 0.025}
+    assert m["tr_eps"]["promoted_from"] == "tr_eps_region" and m["tr_eps"]["mean_abs"] == 0.017
+    assert m["tr_eps_as_thesis"] == {"mean_abs": 0.037}
+    assert m["tr_eps_lagrangian"] == {"mean_abs": 0.03}
+    assert "rho_region" not in m and "tr_eps_region" not in m

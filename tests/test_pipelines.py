@@ -274,11 +274,21 @@ def test_iso_smoke(work):
         assert mm[key]["n"] >= 5, key
         assert mm[key]["mean_abs"] < b, (key, mm[key]["mean_abs"])
     assert mm["P"]["max_abs"] < 0.10 and mm["rho"]["max_abs"] < 0.10
-    # near-wall and like-with-like extras (measured: det F − 1 vs ΔV/V0 5.4 %, u_x 43 % plain,
-    # 38 % corrected slab, 25 % averaged coordinates with the linear fit, all within 2 stderr;
-    # v_x averaged 159 %)
-    assert mm["tr_eps"]["promoted_from"] == "tr_eps_lagrangian"
-    assert mm["tr_eps"]["n"] >= 5 and mm["tr_eps"]["mean_abs"] < 0.08
+    # ρ like with like in region: against the exact density of the middle of the box
+    # (measured 4.1 %; 5.9 % against the slab's central region: at this size the kernel reaches
+    # the wall layers), the thesis' M/V beside it (5.7 %); the box's middle is 10.2 % denser
+    # than M/V (a small box is mostly wall layer)
+    assert mm["rho"]["promoted_from"] == "rho_region" and mm["rho"]["n"] >= 5
+    assert mm["rho"]["mean_abs"] < 0.06 and mm["rho"]["slab"]["mean_abs"] < 0.08
+    assert mm["rho_as_thesis"]["mean_abs"] < 0.08 and mm["rho_as_thesis"]["bias"] > 0
+    assert 0.05 < mm["rho"]["bulk_over_box"] < 0.15
+    # near-wall and like-with-like extras (measured: det F − 1 vs ΔV/V0 5.5 %, vs the bulk's
+    # volume strain from exact densities 8.3 % (the "bulk" of a 6 d box is no bulk), u_x 43 %
+    # plain, 38 % corrected slab, 25 % averaged coordinates with the linear fit, all within 2
+    # stderr; v_x averaged 159 %)
+    assert mm["tr_eps"]["promoted_from"] == "tr_eps_region"
+    assert mm["tr_eps"]["n"] >= 5 and mm["tr_eps"]["mean_abs"] < 0.12
+    assert mm["tr_eps_lagrangian"]["n"] >= 5 and mm["tr_eps_lagrangian"]["mean_abs"] < 0.08
     assert mm["tr_eps_as_thesis"]["mean_abs"] < 0.07 and mm["tr_eps_as_thesis"]["bias"] < 0
     # the rows take the like-with-like values, the thesis-style ones stay beside them
     assert mm["u_x"]["promoted_from"] == "u_x_averaged" and mm["u_x"]["mean_abs"] < 0.35
