@@ -57,8 +57,9 @@ TYRE_MESH = 5                              # wall-contact mesh index of the tyre
 # push on the particles (+1: the wall pushes them towards +axis)
 BIN_WALLS = {"floor": (4, 2, +1), "side_ylo": (2, 1, +1), "side_yhi": (3, 1, -1)}
 # the bed's walls count as out of the fields when the wheel changes their normal stress by
-# less than this share of the mean contact pressure p (metrics "boundaries")
-WALL_CLEAR_OVER_P = 0.05
+# less than this share of the mean contact pressure p (metrics "boundaries"): the 10 % of the
+# applied pressure that foundation engineering takes as the edge of a load's zone of influence
+WALL_CLEAR_OVER_P = 0.10
 SIM_MARKER = "pipeline_sim.json"
 WRITE_FIELDS = ("density", "velocity", "volume_fraction", "displacement", "stress", "pressure",
                 "strain", "strain_rate", "power_density")
@@ -1110,18 +1111,22 @@ def _write_readme(readme, name, block):
 
 def run_slips(slips, size="full", np_=2, runs="runs", results="results", vars_=None,
               quiet=False, timeout=None, figures=True, readme=None):
-    """The wheel at each slip (one bed, one run and result folder per slip: ``_slip<s>``),
-    and sinkage, traction F_x/F_z and torque against slip: ``results/wheel[-small]-slip/``
+    """The wheel at each slip (one bed, one run and result folder per slip: ``_slip<s>``; the
+    size's own slip is the plain wheel run, reused when up to date), and sinkage, traction F_x/F_z and torque against slip: ``results/wheel[-small]-slip/``
     ``slip.json``, ``report.md`` and ``wheel_slip.png``, each number with the wheel log
     (``post/wheel.txt``) it comes from."""
     slips = [float(v) for v in slips]
     if len(slips) < 1 or len(set(slips)) != len(slips) or not all(-1 < v < 1 for v in slips):
         raise PipelineError(f"--slips: distinct values in (-1, 1), got {slips}")
     rows = []
+    default = float(read_size_vars(size, vars_)["SLIP"])
     for sl in sorted(slips):
-        tag = f"_slip{sl:g}"
-        d = run(size, np_, runs, results, vars_=f"{vars_ or ''} -var SLIP {sl:g}".strip(),
-                quiet=quiet, timeout=timeout, tag=tag, figures=figures)
+        if sl == default:               # the size's own slip: the plain `make wheel-test` run
+            d = run(size, np_, runs, results, vars_=vars_, quiet=quiet, timeout=timeout,
+                    figures=figures)
+        else:
+            d = run(size, np_, runs, results, vars_=f"{vars_ or ''} -var SLIP {sl:g}".strip(),
+                    quiet=quiet, timeout=timeout, tag=f"_slip{sl:g}", figures=figures)
         w = d["metrics"]["wheel"]
         if abs(w["slip"] - sl) > 1e-12:
             raise PipelineError(f"slip {sl:g}: the run reports slip {w['slip']!r}")

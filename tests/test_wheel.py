@@ -182,29 +182,32 @@ def test_frohlich_solution_and_fit():
 
 
 def test_wheel_against_slip(small):
-    """Two more slips on the same bed: one run each, the table and figure against slip, each
-    row with its wheel log; more slip, more traction (measured at small size: F_x/F_z 0.14
+    """Three slips on the same bed: one run each (the size's own slip reuses the plain run),
+    the table and figure against slip, each row with its wheel log; more slip, more traction (measured at small size: F_x/F_z 0.14
     at slip 0.05 and 0.47 at 0.3)."""
     from pipelines import wheel
 
     base, _ = small
     readme = base / "README.md"
     readme.write_text("<!-- wheel-slip-small:start -->\n<!-- wheel-slip-small:end -->\n")
-    d = wheel.run_slips([0.3, 0.05], size="small", np_=1, runs=base / "runs",
+    d = wheel.run_slips([0.3, 0.1, 0.05], size="small", np_=1, runs=base / "runs",
                         results=base / "results", quiet=True, readme=readme)
     rows = d["rows"]
-    assert [r["slip"] for r in rows] == [0.05, 0.3]
+    assert [r["slip"] for r in rows] == [0.05, 0.1, 0.3]
+    # the size's own slip (0.1) is the fixture's plain run, reused, not simulated again
+    assert rows[1]["wheel_log"] == str(base / "runs" / "wheel_small" / "post" / "wheel.txt")
+    assert rows[1]["Fz_mean_N"] == small[1]["metrics"]["wheel"]["Fz_mean_N"]
     for r in rows:
         assert Path(r["wheel_log"]).is_file() and Path(r["metrics"]).is_file()
         assert r["Fz_mean_N"] == pytest.approx(json.loads(Path(r["metrics"]).read_text())
                                                ["metrics"]["wheel"]["Fz_mean_N"])
         assert -1.0 < r["traction_ratio"] < 1.0 and r["frames_in_window"] >= 1
-    assert rows[1]["traction_ratio"] > rows[0]["traction_ratio"]
+    assert rows[2]["traction_ratio"] > rows[0]["traction_ratio"]
     out = base / "results" / "wheel-small-slip"
     assert (out / "wheel_slip.png").stat().st_size > 10_000
     assert "| 0.3 |" in (out / "report.md").read_text()
     block = readme.read_text()                      # the README's table, written from slip.json
-    assert "SLIPS=0.05,0.3" in block
+    assert "SLIPS=0.05,0.1,0.3" in block
     for r in rows:
         assert f"| {r['slip']:g} | {r['Fz_mean_N']:.4g} ± {r['Fz_sd_N']:.2g} | {r['traction_ratio']:.3f} |" in block
     with pytest.raises(wheel.PipelineError, match="distinct values"):

@@ -9,7 +9,7 @@
 #   wheel  drive the wheel over the bed in BED (default <repo>/runs/samples/soil_bed_<SIZE>,
 #          made first if BED/sample.restart is missing) into OUT (default <repo>/runs/wheel_<SIZE>)
 #   SIZE   small (default, ~550 spheres) | full (~33 k spheres, tyre scaled by 0.5) |
-#          thesis (~148 k spheres, the thesis' tyre and load); inc/wheel_size_<SIZE>.in
+#          thesis (~123 k spheres, the thesis' tyre and load); inc/wheel_size_<SIZE>.in
 #   NP     MPI ranks (default 1; >1 uses mpirun, root-safe)
 #   VARS   LIGGGHTS index-variable overrides; the geometry ones (LX LY HBED PHIBED PHI0 RW WW
 #          TREAD NLUG) are passed to make_wheel.py too.  A bed made with other VARS than the
