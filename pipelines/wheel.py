@@ -164,11 +164,14 @@ def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, for
     env.setdefault("PYTHON", sys.executable)
     log.info("simulating: %s", " ".join(shlex.quote(c) for c in cmd))
     t0 = time.time()
+    load0 = os.getloadavg()[0]
     res = subprocess.run(cmd, env=env, capture_output=quiet, text=True)
     if res.returncode != 0:
         msg = (res.stderr or "")[-2000:] if quiet else ""
         raise PipelineError(f"run_wheel.sh failed (rc {res.returncode}); see {rundir}/screen.txt\n{msg}")
-    info = {"settings": want, "wall_s": time.time() - t0,
+    # the machine's load around the run: wall-clock times on a shared machine are upper bounds
+    info = {"settings": want, "wall_s": time.time() - t0, "cpus": os.cpu_count(),
+            "load_average_start": load0, "load_average_end": os.getloadavg()[0],
             "bed_runtime": _read(beddir / "runtime.txt"), "wheel_runtime": _read(rundir / "runtime.txt"),
             "bed_dir": str(beddir)}
     _write_json(marker, info)
@@ -996,6 +999,12 @@ def readme_block(data):
     total = sum(v for v in secs if v is not None)
     t = (f"bed {secs[0]:.0f} s, wheel {secs[1]:.0f} s, CG {secs[2]:.0f} s, {total / 60:.1f} min in all"
          if None not in secs else "run times in `report.md`")
+    la, ncpu = [v for v in (r.get("load_average") or []) if v is not None], r.get("cpus")
+    if la and ncpu:
+        t += (f" (load average {max(la):.1f} on {ncpu} cores at the run's start or end"
+              + (": a shared machine, the times are upper bounds)" if max(la) > ncpu + 0.5 else ")"))
+    else:
+        t += " (the machine's load was not recorded)"
     L = [f"Measured by `make wheel-test SIZE={r['size']}` ({r['n_particles']} spheres, "
          f"{r['bin_m'][0]:.3g} × {r['bin_m'][1]:.3g} m bin, bed {r['z_surface_m']:.3g} m deep, tyre R = "
          f"{r['RW']:.3g} m, {r['np']} ranks): {t}. "
@@ -1074,6 +1083,7 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
         "NLUG": int(setup.v["NLUG"]), "bed_runtime": sim.get("bed_runtime"),
         "wheel_runtime": sim.get("wheel_runtime"), "bed_seconds": _seconds(sim.get("bed_runtime")),
         "wheel_seconds": _seconds(sim.get("wheel_runtime")), "cg_seconds": cg["cg_seconds"],
+        "cpus": sim.get("cpus"), "load_average": [sim.get("load_average_start"), sim.get("load_average_end")],
         "frames": len(cg["records"]), "vars": vars_ or "", "sim_params": setup.params,
         "code": code_version(), "analysed": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }

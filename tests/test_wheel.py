@@ -281,6 +281,10 @@ def test_wheel_readme_block(small, tmp_path):
     b = d["metrics"]["halfspace"]["areas"]["B"]
     assert f"RMS error {100 * b['rms_error_over_p']:.1f} % of p" in text
     assert f"ν = {d['metrics']['frohlich']['total']['nu_best']:g}" in text
+    # the run times say how loaded the machine was (a shared machine's times are upper bounds)
+    la = d["run"]["load_average"]
+    assert len(la) == 2 and all(v >= 0 for v in la) and d["run"]["cpus"] >= 1
+    assert f"(load average {max(la):.1f} on {d['run']['cpus']} cores" in text
     bare = tmp_path / "bare.md"
     bare.write_text("no markers\n")
     with pytest.raises(wheel.PipelineError, match="bare.md: needs exactly one"):
