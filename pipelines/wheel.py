@@ -129,15 +129,21 @@ def tyre_centre_from_stl(path):
 # ------------------------------------------------------------------------------------------
 # 1. simulation
 # ------------------------------------------------------------------------------------------
-def sim_settings(size, np_, vars_):
+def sim_settings(size, np_, vars_, simdir=None):
+    """What a simulation was made from: size, ranks, overrides and the SHA-256 of each engine
+    input (contents, not times: a fresh checkout or another worktree of the same code reuses
+    the run)."""
+    import hashlib
+
+    d = Path(simdir or SIMDIR)
+    files = [d / "in.soil_bed", d / "in.wheel", d / "make_wheel.py", d / "inc" / "soil_materials.in",
+             d / "inc" / f"wheel_size_{size}.in"]
     return {"size": size, "np": int(np_), "vars": vars_ or "",
-            "inputs": {p.name: p.stat().st_mtime_ns for p in
-                       [SIMDIR / "in.soil_bed", SIMDIR / "in.wheel", SIMDIR / "make_wheel.py",
-                        SIMDIR / "inc" / "soil_materials.in", SIMDIR / "inc" / f"wheel_size_{size}.in"]}}
+            "inputs": {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in files}}
 
 
 def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, force_bed=False,
-             timeout=None, quiet=False):
+             timeout=None, quiet=False, reuse=False):
     marker = rundir / SIM_MARKER
     want = sim_settings(size, np_, vars_)
     if not force and not force_bed and marker.is_file():
@@ -145,8 +151,11 @@ def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, for
             have = json.loads(marker.read_text())
         except ValueError:
             have = {}
-        if have.get("settings") == want and (rundir / "post" / "wheel.txt").is_file():
-            log.info("simulation up to date in %s (delete %s to rerun)", rundir, marker)
+        done = (rundir / "post" / "wheel.txt").is_file()
+        if done and (reuse or have.get("settings") == want):
+            log.info("simulation %s in %s (delete %s to rerun)",
+                     "reused as asked (--reuse-sim)" if reuse and have.get("settings") != want
+                     else "up to date", rundir, marker)
             return have
     if shutil.which(os.environ.get("LIGGGHTS", "liggghts")) is None:
         raise PipelineError("liggghts not found on PATH (Debian package 'liggghts'; `make deb`)")
@@ -1055,7 +1064,7 @@ def readme_slip_block(data):
 # ------------------------------------------------------------------------------------------
 def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=None,
         end_margin=None, force_sim=False, force_bed=False, force_cg=False, figures=True,
-        quiet=False, timeout=None, tag="", readme=None):
+        quiet=False, timeout=None, tag="", readme=None, reuse_sim=False):
     """One wheel run end to end; with ``readme``, its numbers also replace the README's
     ``wheel-<size>`` block."""
     runs, results = Path(runs).resolve(), Path(results).resolve()
@@ -1063,7 +1072,7 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
     beddir = runs / "samples" / f"soil_bed_{size}"
     resdir = results / (("wheel" if size == "full" else f"wheel-{size}") + tag.replace("_", "-"))
     sim = simulate(size, np_, rundir, beddir, vars_=vars_, force=force_sim, force_bed=force_bed,
-                   timeout=timeout, quiet=quiet)
+                   timeout=timeout, quiet=quiet, reuse=reuse_sim)
     setup = Setup(rundir, size, width_d=width_d, end_margin=end_margin, vars_=vars_)
     vtkdir = resdir / "vtk"
     cg = coarse_grain_run(setup, vtkdir, force=force_cg, quiet=quiet)
@@ -1197,6 +1206,9 @@ def make_parser():
     ap.add_argument("--end-margin", type=float, default=None)
     ap.add_argument("--timeout", type=float, default=None, help="LIGGGHTS wall-clock limit (s)")
     ap.add_argument("--force-sim", action="store_true")
+    ap.add_argument("--reuse-sim", action="store_true",
+                    help="analyse the finished simulation in the run folder even if its recorded "
+                    "inputs differ from today's (its marker still has to be there)")
     ap.add_argument("--force-bed", action="store_true")
     ap.add_argument("--force-cg", action="store_true")
     ap.add_argument("--no-figures", action="store_true")
@@ -1225,7 +1237,8 @@ def main(argv=None):
                       not a.no_figures, readme=readme)
             return 0
         run(a.size, a.np_, a.runs, a.results, a.vars, a.width_d, a.end_margin, a.force_sim,
-            a.force_bed, a.force_cg, not a.no_figures, a.quiet, a.timeout, readme=readme)
+            a.force_bed, a.force_cg, not a.no_figures, a.quiet, a.timeout, readme=readme,
+            reuse_sim=a.reuse_sim)
     except PipelineError as e:
         print(f"pipelines.wheel: error: {e}", file=sys.stderr)
         return 2

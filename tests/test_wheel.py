@@ -290,3 +290,49 @@ def test_wheel_readme_block(small, tmp_path):
     with pytest.raises(wheel.PipelineError, match="bare.md: needs exactly one"):
         wheel._write_readme(bare, "wheel-small", "x")
     assert bare.read_text() == "no markers\n"
+
+
+def test_sim_settings_follow_contents_not_times(tmp_path):
+    """A simulation is reused when its engine inputs have the same contents (another checkout
+    or worktree, a touched file), and redone when a byte changes."""
+    import os
+    import shutil as sh
+
+    from pipelines import wheel
+
+    d = tmp_path / "sims"
+    (d / "inc").mkdir(parents=True)
+    for name in ("in.soil_bed", "in.wheel", "make_wheel.py"):
+        sh.copy(wheel.SIMDIR / name, d / name)
+    for name in ("soil_materials.in", "wheel_size_small.in"):
+        sh.copy(wheel.SIMDIR / "inc" / name, d / "inc" / name)
+    a = wheel.sim_settings("small", 1, None, simdir=d)
+    assert a == wheel.sim_settings("small", 1, None)             # same contents as the repo's
+    os.utime(d / "in.wheel", (1e9, 1e9))
+    assert wheel.sim_settings("small", 1, None, simdir=d) == a
+    (d / "in.wheel").write_text((d / "in.wheel").read_text() + "\n")
+    assert wheel.sim_settings("small", 1, None, simdir=d)["inputs"]["in.wheel"] != a["inputs"]["in.wheel"]
+    assert wheel.sim_settings("small", 2, None, simdir=d)["np"] == 2
+
+
+def test_reuse_sim_analyses_a_run_whose_recorded_inputs_differ(small):
+    """--reuse-sim: a finished run is analysed again although its marker records other inputs
+    (e.g. a run made before an input was edited); the simulation is not redone."""
+    from pipelines import wheel
+
+    base, data = small
+    rundir = base / "runs" / "wheel_small"
+    marker = rundir / wheel.SIM_MARKER
+    keep = marker.read_text()
+    m = json.loads(keep)
+    m["settings"]["inputs"]["in.wheel"] = "an older in.wheel"
+    marker.write_text(json.dumps(m))
+    log = rundir / "post" / "wheel.txt"
+    t0 = log.stat().st_mtime_ns
+    try:
+        d = wheel.run(size="small", np_=1, runs=base / "runs", results=base / "results", quiet=True,
+                      figures=False, reuse_sim=True)
+        assert log.stat().st_mtime_ns == t0
+        assert d["metrics"]["wheel"]["Fz_mean_N"] == data["metrics"]["wheel"]["Fz_mean_N"]
+    finally:
+        marker.write_text(keep)
