@@ -263,11 +263,11 @@ def test_iso_smoke(work):
     assert {c["quantity"] for c in m["comparison"]} >= {"rho", "P", "tr_eps", "u_x"}
     assert all(c["verdict"] in ("better", "worse", "within spread", "—") for c in m["comparison"])
     # bounds from the measured small-size run (300 spheres, R = 1.0 d; LIGGGHTS on 1 rank is
-    # deterministic) with a margin: rho 5.7 %, P 4.1 %, tr ε 4.8 % (Eulerian 8.8 %); from the
+    # deterministic) with a margin: P 4.1 %, tr ε Eulerian 8.8 % (ρ and tr ε: below); from the
     # dumped velocities and on the slab (the thesis' way) tr ε̇ 47 %, S 45 %, u_x 43 %, v_x 334 %.
     # Without the 8 % gradient correction tr ε_Eulerian is 16 %.
     mm = m["metrics"]
-    bounds = {"rho": 0.08, "P": 0.06, "tr_eps": 0.07, "tr_eps_eulerian": 0.12,
+    bounds = {"rho": 0.08, "P": 0.06, "tr_eps_eulerian": 0.12,
               "tr_eps_rate_instantaneous": 0.7, "S_instantaneous": 0.65, "u_x_slab": 0.6,
               "v_x_slab": 4.7}
     for key, b in bounds.items():
@@ -283,7 +283,7 @@ def test_iso_smoke(work):
     assert mm["rho_as_thesis"]["mean_abs"] < 0.08 and mm["rho_as_thesis"]["bias"] > 0
     assert 0.05 < mm["rho"]["bulk_over_box"] < 0.15
     # near-wall and like-with-like extras (measured: det F − 1 vs ΔV/V0 5.5 %, vs the bulk's
-    # volume strain from exact densities 8.3 % (the "bulk" of a 6 d box is no bulk), u_x 43 %
+    # volume strain from exact densities 7.5–8.3 % (the "bulk" of a 6 d box is no bulk), u_x 43 %
     # plain, 38 % corrected slab, 25 % averaged coordinates with the linear fit, all within 2
     # stderr; v_x averaged 159 %)
     assert mm["tr_eps"]["promoted_from"] == "tr_eps_region"
