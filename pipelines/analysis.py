@@ -403,11 +403,12 @@ def _iso_extras(ctx, s, R, m, prof, k_u, k_v, margin, t_from, t_to):
     frames_all = _tap_region_density(ctx, s, R, region, ctx.read_frames(list(map(int, s.step))))
     steps, times, F, E = nearwall.lagrangian_series(frames_all, ctx.reference, ctx.kernel, ctx.grid,
                                                     c0, L0, REGION_FRAC)
-    _rho_region(ctx, s, R, m, region, t_from, t_to)
+    ser = _region_series(s, region)
+    _rho_region(s, R, m, ser, t_from, t_to)
     dV = np.linalg.det(F) - 1.0
     m["tr_eps_lagrangian"] = M.series_error(t, dV, R["tr_eps"], t_from, t_to)
     m["tr_eps_lagrangian"]["note"] = "det F − 1 (F = ∂x/∂X, kernels at X) vs ΔV/V0"
-    _tr_eps_region(m, s, region, dV, t_from, t_to)
+    _tr_eps_region(m, s, ser, region.get("reference"), dV, t_from, t_to)
     s.avg["F_lagrangian"], s.avg["eps_lagrangian"] = F, E
     if ctx.read_frames_contacts is not None:
         _iso_windowed(ctx, s, m, prof, k_v, margin, t_from)
@@ -467,12 +468,15 @@ def _region_series(s, region):
             np.array([region[k][1] for k in range(len(t))]))
 
 
-def _rho_region(ctx, s, R, m, region, t_from, t_to):
+def _brief(e):
+    return {k: e[k] for k in ("mean_abs", "std_abs", "bias", "max_abs")}
+
+
+def _rho_region(s, R, m, ser, t_from, t_to):
     """ρ_CG of the central region against the exact density of the bulk box (like with like
     in region: M/V of the walls' box counts the looser wall layers); ``bulk_over_box``, the
     exact bulk density over M/V − 1, is what the thesis-style comparison measures besides the
     CG."""
-    ser = _region_series(s, region)
     if ser is None:
         return
     bulk, slab = ser
@@ -481,25 +485,24 @@ def _rho_region(ctx, s, R, m, region, t_from, t_to):
     sl = M.series_error(t, s.avg["rho"], slab, t_from, t_to)
     w = M.window(t, t_from, t_to)
     e["bulk_over_box"] = float(np.mean(bulk[w] / R["rho"][w] - 1.0)) if w.any() else None
-    e["slab"] = {k: sl[k] for k in ("mean_abs", "std_abs", "bias", "max_abs")}
+    e["slab"] = _brief(sl)
     e["note"] = REGION_NOTE
     m["rho_region"] = e
 
 
-def _tr_eps_region(m, s, region, dV, t_from, t_to):
+def _tr_eps_region(m, s, ser, reference, dV, t_from, t_to):
     """det F − 1 of the Lagrangian central average against the volume strain of the bulk's
     material from exact densities, ρ_ex(0)/ρ_ex(t) − 1 (the bulk box moves with the walls'
     affine motion, and carries the same material but for what the non-affine motion moves
     across its faces): like with like in region, where ΔV/V0 of the walls' box counts the
     looser wall layers."""
-    ser = _region_series(s, region)
     if ser is None:
         return
     bulk, slab = ser
-    b0, s0 = region["reference"]
+    b0, s0 = reference
     e = M.series_error(s.time, dV, b0 / bulk - 1.0, t_from, t_to)
     sl = M.series_error(s.time, dV, s0 / slab - 1.0, t_from, t_to)
-    e["slab"] = {k: sl[k] for k in ("mean_abs", "std_abs", "bias", "max_abs")}
+    e["slab"] = _brief(sl)
     e["note"] = "det F − 1 (F = ∂x/∂X, kernels at X) vs ρ_ex(0)/ρ_ex(t) − 1; " + REGION_NOTE
     m["tr_eps_region"] = e
 

@@ -71,8 +71,10 @@ def collect(results: Path, size="full"):
                    for e, d in data.items() if isinstance(d.get("metrics", {}).get(key), dict)}
             ref_src = src.get("liggghts", next(iter(src.values()), None))
             other = {e: v for e, v in src.items() if v != ref_src}
+            region = {e: _region_extras(d.get("metrics", {}).get(key)) for e, d in data.items()}
             rows.append({"test": name, "column": spec.thesis_column, "quantity": key,
                          "measured_as": other,
+                         "region": {e: v for e, v in region.items() if v},
                          "label": lab or QUANTITY_LABELS.get(key, key),
                          **{f"{e}_mean": v[0] for e, v in vals.items()},
                          **{f"{e}_std": v[1] for e, v in vals.items()},
@@ -81,6 +83,32 @@ def collect(results: Path, size="full"):
                          "verdict": verdict(lig[0], th_mean, lig[1], th_sd),
                          "n_particles": {e: d.get("run", {}).get("n_particles") for e, d in data.items()}})
     return rows, missing, runs
+
+
+def _region_extras(e):
+    """What a like-with-like-in-region row (exact bulk densities) carries besides its error:
+    its signed error, the wall layer's share (bulk over M/V) and the slab region's error."""
+    if not isinstance(e, dict) or not isinstance(e.get("slab"), dict):
+        return None
+    return {"bias": e.get("bias"), "bulk_over_box": e.get("bulk_over_box"),
+            "slab_mean": e["slab"].get("mean_abs"), "slab_bias": e["slab"].get("bias")}
+
+
+def region_lines(rows):
+    """The rows compared like with like in region, with what says why: per engine, the
+    signed error, the exact bulk density over M/V and the error against the slab region."""
+    L = []
+    for r in rows:
+        for eng, x in sorted((r.get("region") or {}).items()):
+            txt = (f"{r['column']} `{r['quantity']}`, {eng}: signed {100 * x['bias']:+.2f} %"
+                   if x.get("bias") is not None else f"{r['column']} `{r['quantity']}`, {eng}:")
+            if x.get("bulk_over_box") is not None:
+                txt += f"; the exact bulk density is {100 * x['bulk_over_box']:+.2f} % above M/V"
+            if x.get("slab_mean") is not None:
+                txt += (f"; against the slab's central region {100 * x['slab_mean']:.2f} % "
+                        f"(signed {100 * x['slab_bias']:+.2f} %)")
+            L.append(txt)
+    return L
 
 
 def _cell(r, prefix):
@@ -140,6 +168,10 @@ def render(rows, missing, size, runs=(), heading=True):
     if other:
         L += ["", "¹ That engine's run measured the row another way than the label says (older "
               "dumps without what the label's variant needs): " + ", ".join(other) + "."]
+    reg = region_lines(rows)
+    if reg:
+        L += ["", "Like with like in region (exact densities of the middle of the box): "
+              + "; ".join(reg) + "."]
     if missing:
         L += ["", "Not run yet: " + ", ".join(f"`{m}`" for m in missing) + "."]
     L += ["", stamp(list(runs))]

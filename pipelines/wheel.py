@@ -992,10 +992,9 @@ def _pct(v):
     return "—" if v is None or not np.isfinite(v) else f"{100 * v:.1f} %"
 
 
-def _stamp(data):
-    c = data["run"]["code"] if "run" in data else data["code"]
-    commit = f"`{(c.get('commit') or 'unknown')[:12]}`" + (" (modified)" if c.get("dirty") else "")
-    return f"code {commit}, analysed {(data['run'] if 'run' in data else data)['analysed'][:10]}"
+def _stamp(code, analysed):
+    commit = f"`{(code.get('commit') or 'unknown')[:12]}`" + (" (modified)" if code.get("dirty") else "")
+    return f"code {commit}, analysed {analysed[:10]}"
 
 
 def readme_block(data):
@@ -1043,7 +1042,7 @@ def readme_block(data):
                  + (f"; of the CG σ_zz just above the floor {_pct(bd['floor_cg']['increment_over_p'])} "
                     f"(half-space {_pct(bd['floor_cg']['halfspace_over_p'])})" if bd.get("floor_cg") else "")
                  + ".")
-    L.append(f" ({_stamp(data)}; `results/{Path(r['resdir']).name}/report.md`.)")
+    L.append(f" ({_stamp(r['code'], r['analysed'])}; `results/{Path(r['resdir']).name}/report.md`.)")
     return "".join(L) + "\n"
 
 
@@ -1055,7 +1054,7 @@ def readme_slip_block(data):
     for r in data["rows"]:
         L.append(f"| {r['slip']:g} | {r['Fz_mean_N']:.4g} ± {r['Fz_sd_N']:.2g} | {r['traction_ratio']:.3f} | "
                  f"{r['Ty_mean_Nm']:.4g} | {r['sinkage_mean_m'] * 1e3:.3g} | {r['frames_in_window']} |")
-    L += ["", f"({_stamp(data)}; each row's wheel log and metrics in `slip.json`.)"]
+    L += ["", f"({_stamp(data['code'], data['analysed'])}; each row's wheel log and metrics in `slip.json`.)"]
     return "\n".join(L) + "\n"
 
 

@@ -178,3 +178,21 @@ def test_a_cell_measured_another_way_is_marked(tmp_path):
     row = next(l for l in text.splitlines() if "`v_x`" in l)
     assert "6.0 % ± 5.0 % ¹" in row and "5.0 % ± 3.0 % |" in row
     assert "Iso, R yade `v_x` from `v_x_displacement`" in text
+
+
+def test_region_rows_carry_what_says_why():
+    """A like-with-like-in-region row (exact bulk densities) brings its signed error, the wall
+    layer's share and the slab region's error into Table 1's text; other rows bring nothing."""
+    from pipelines.table1 import _region_extras, region_lines
+
+    e = {"mean_abs": 0.001, "bias": -0.0007, "bulk_over_box": 0.0254,
+         "slab": {"mean_abs": 0.0031, "bias": 0.0031}}
+    x = _region_extras(e)
+    assert x == {"bias": -0.0007, "bulk_over_box": 0.0254, "slab_mean": 0.0031, "slab_bias": 0.0031}
+    assert _region_extras({"mean_abs": 0.02}) is None and _region_extras(None) is None
+    rows = [{"column": "Iso, R", "quantity": "rho", "region": {"yade": x, "liggghts": x}},
+            {"column": "Iso, R", "quantity": "P", "region": {}}]
+    lines = region_lines(rows)
+    assert lines[0] == ("Iso, R `rho`, liggghts: signed -0.07 %; the exact bulk density is +2.54 % "
+                        "above M/V; against the slab's central region 0.31 % (signed +0.31 %)")
+    assert len(lines) == 2 and lines[1].startswith("Iso, R `rho`, yade")

@@ -336,3 +336,27 @@ def test_reuse_sim_analyses_a_run_whose_recorded_inputs_differ(small):
         assert d["metrics"]["wheel"]["Fz_mean_N"] == data["metrics"]["wheel"]["Fz_mean_N"]
     finally:
         marker.write_text(keep)
+
+
+def test_boundaries_verdict_known_answer():
+    """The walls count as clear only while every wall's increment stays below the threshold:
+    a floor loaded by 12 % of p is not clear, by 3 % it is; the increment is now − before."""
+    from types import SimpleNamespace
+
+    from pipelines.wheel import WALL_CLEAR_OVER_P, _boundaries
+
+    p = 1e5
+
+    def recs(floor_inc):
+        return [{"wall_floor_Pa": 5e3 + floor_inc * p, "wall_floor_before_Pa": 5e3,
+                 "wall_side_ylo_Pa": 1.1e4, "wall_side_ylo_before_Pa": 1.1e4,
+                 "wall_side_yhi_Pa": 1.2e4, "wall_side_yhi_before_Pa": 1.2e4} for _ in range(4)]
+
+    setup = SimpleNamespace(z_floor=0.0)
+    hi = _boundaries(setup, recs(WALL_CLEAR_OVER_P + 0.02), p, 0.8, 0.09)
+    assert hi["floor"]["increment_over_p"] == pytest.approx(WALL_CLEAR_OVER_P + 0.02)
+    assert hi["side_ylo"]["increment_Pa"] == 0.0 and not hi["walls_clear"]
+    lo = _boundaries(setup, recs(0.03), p, 0.8, 0.09)
+    assert lo["walls_clear"] and lo["floor"]["frames"] == 4
+    # the floor's half-space share at 0.8 m under a 0.09 m² circle
+    assert lo["floor"]["halfspace_over_p"] == pytest.approx(1 - 0.8**3 / (0.09 / np.pi + 0.64) ** 1.5)
