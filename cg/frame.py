@@ -126,7 +126,8 @@ class Frame:
             self.ids = _index("ids", self.ids, np.iinfo(np.int64).max, src)
             if self.ids.shape[0] != n:
                 raise FrameError(f"{src}: ids has {self.ids.shape[0]} rows, expected {n}")
-            if np.unique(self.ids).size != n:
+            srt = np.sort(self.ids)
+            if n and (srt[1:] == srt[:-1]).any():
                 raise FrameError(f"{src}: particle ids are not unique")
         # pair contacts: all or nothing
         pair = (self.pair_i, self.pair_j, self.pair_force)

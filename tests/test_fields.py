@@ -3,7 +3,7 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import quad, dblquad
+from scipy.integrate import quad
 
 import cg
 import cg.fields
@@ -48,17 +48,33 @@ def test_gaussian_erf_line_integral_equals_quadrature():
 
 
 def test_line_kernel_integrates_to_one():
-    """∫ψ dV = 1 for the exact truncated line kernel (cylindrical coordinates about the segment)."""
+    """∫ψ dV = 1 for the exact truncated line kernel (cylindrical coordinates about the segment).
+    Gauss-Legendre on pieces where ψ is smooth: ρ = c sin θ (no square-root end at ρ = c),
+    split where s = √(c² − ρ²) = L/2; in z between the kinks −s, s, L − s, L + s, where the
+    cutoff sphere about (ρ, z) meets an end of the branch."""
     k = Gaussian(0.6)
     L = 1.1                                          # branch along z
-    p, l = np.zeros(3), np.array([0, 0, L])
-
-    def psi(rho, z):
-        return float(k.line_integral(np.array([rho, 0, z]), p, l)[0]) * 2 * math.pi * rho
-
     c = k.cutoff
-    total = dblquad(psi, -c, L + c, 0, c, epsabs=1e-11, epsrel=1e-11)[0]
-    assert abs(total - 1.0) < 1e-9
+    x, w = np.polynomial.legendre.leggauss(48)
+
+    def nodes(a, b):
+        return 0.5 * (b - a) * x + 0.5 * (a + b), 0.5 * (b - a) * w
+
+    th_star = math.acos(L / 2 / c)
+    pts, wts = [], []
+    for th, wt in (nodes(0.0, th_star), nodes(th_star, math.pi / 2)):
+        for t, wth in zip(th, wt):
+            rho, s = c * math.sin(t), c * math.cos(t)
+            cuts = sorted({-s, s, L - s, L + s})
+            for a, b in zip(cuts[:-1], cuts[1:]):
+                z, wz = nodes(a, b)
+                pts.append(np.column_stack([np.full_like(z, rho), np.zeros_like(z), z]))
+                wts.append(wz * wth * c * math.cos(t) * 2 * math.pi * rho)
+    pts, wts = np.concatenate(pts), np.concatenate(wts)
+    n = len(pts)
+    psi = k.line_integral(pts, np.zeros((n, 3)), np.broadcast_to([0.0, 0.0, L], (n, 3)))
+    total = float(np.dot(psi, wts))
+    assert abs(total - 1.0) < 1e-12                 # measured: 6e-15
 
 
 def test_core_line_integral_matches_reference():

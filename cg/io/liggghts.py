@@ -78,17 +78,16 @@ from __future__ import annotations
 
 import glob as _glob
 import gzip
-import io
 import os
 import re
 import zlib
 from dataclasses import dataclass
-from itertools import islice
 from typing import Iterable, Iterator, Optional, Sequence, Union
 
 import numpy as np
 
 from ..frame import Frame, FrameError
+from . import fastparse
 from .errors import DumpError
 
 __all__ = [
@@ -288,6 +287,96 @@ def _is_gzip(path: str) -> bool:
         return fh.read(2) == b"\x1f\x8b"
 
 
+class _RawError(Exception):
+    """A read error of the underlying (gzip) stream, reported by _Reader with the line."""
+
+
+class _ByteLines:
+    """Lines of a binary stream through one buffer: ``readline`` for headers and ``take(n)``
+    for the n rows of a table as one bytes block (the rows parsed by fastparse at once).
+    ``\r\n`` ends a header line as ``\n`` does."""
+
+    CHUNK = 1 << 22
+
+    def __init__(self, raw):
+        self._raw = raw
+        self._buf = b""
+        self._pos = 0
+        self._eof = False
+
+    def _more(self, size=0) -> bool:
+        """Append up to max(size, CHUNK) bytes, read straight into the new buffer."""
+        if self._eof:
+            return False
+        rest = len(self._buf) - self._pos
+        size = max(size, self.CHUNK)
+        new = bytearray(rest + size)
+        new[:rest] = memoryview(self._buf)[self._pos:]
+        view, got = memoryview(new), rest
+        try:
+            while got < len(new):
+                k = self._raw.readinto(view[got:])
+                if not k:
+                    self._eof = True
+                    break
+                got += k
+        except (OSError, EOFError, zlib.error) as e:
+            self._eof = True
+            raise _RawError(e) from None
+        finally:
+            view.release()
+        if got == rest:
+            return False
+        del new[got:]
+        self._buf, self._pos = new, 0
+        return True
+
+    def readline(self) -> bytes:
+        while True:
+            i = self._buf.find(b"\n", self._pos)
+            if i >= 0:
+                line = self._buf[self._pos:i + 1]
+                self._pos = i + 1
+                return line[:-2] + b"\n" if line.endswith(b"\r\n") else line
+            if not self._more():
+                line = self._buf[self._pos:]
+                self._pos = len(self._buf)
+                return line
+
+    def take(self, n: int):
+        """(buf, start, end, complete): the next n lines are buf[start:end]; complete is how
+        many of them end in a newline (fewer than n at the end of the file, where a last
+        line without its newline may follow)."""
+        if n <= 0:
+            return b"", 0, 0, 0
+        end, have = fastparse.nth_newline(self._buf, self._pos, n)
+        while end < 0:
+            per = (len(self._buf) - self._pos) / have if have else 128.0
+            # what the rest of the rows should need, at most 64 MB a read: a wrong count
+            # (a damaged header) must not allocate its promise
+            if not self._more(min(int((n - have) * per * 1.05) + 65536, 1 << 26)):
+                break
+            end, have = fastparse.nth_newline(self._buf, self._pos, n)
+        buf, start = self._buf, self._pos
+        if end < 0:
+            end = len(buf)
+        self._pos = end
+        return buf, start, end, have
+
+    def close(self):
+        self._raw.close()
+
+
+def _lines_of(block: bytes) -> list:
+    """The rows of a block as text lines ending in '\n' (the last one may not)."""
+    text = block.decode("ascii", errors="replace").replace("\r\n", "\n")
+    parts = text.split("\n")
+    lines = [q + "\n" for q in parts[:-1]]
+    if parts[-1]:
+        lines.append(parts[-1])
+    return lines
+
+
 class _Reader:
     """Sequential frame reader of one file (header, then data parsed or skipped)."""
 
@@ -302,7 +391,7 @@ class _Reader:
             raise DumpError(f"{self.path}: is a directory, not a dump file") from None
         except OSError as e:
             raise DumpError(f"{self.path}: cannot open ({e.strerror or e})") from None
-        self._f = io.TextIOWrapper(raw, encoding="ascii", errors="replace")
+        self._f = _ByteLines(raw)
         self.lineno = 0
         self.frames = 0
 
@@ -325,17 +414,25 @@ class _Reader:
     def _readline(self) -> str:
         try:
             s = self._f.readline()
-        except (OSError, EOFError, zlib.error) as e:
-            raise self._err(f"corrupt or truncated gzip data near line {self.lineno + 1} ({e})") from None
+        except _RawError as e:
+            raise self._err(f"corrupt or truncated gzip data near line {self.lineno + 1} "
+                            f"({e.args[0]})") from None
         if s:
             self.lineno += 1
-        return s
+        return s.decode("ascii", errors="replace")
+
+    def _take(self, n: int):
+        try:
+            return self._f.take(n)
+        except _RawError as e:
+            raise self._err(f"corrupt or truncated gzip data after line {self.lineno} "
+                            f"({e.args[0]})") from None
 
     def _readlines(self, n: int) -> list:
-        try:
-            lines = list(islice(self._f, n))
-        except (OSError, EOFError, zlib.error) as e:
-            raise self._err(f"corrupt or truncated gzip data after line {self.lineno} ({e})") from None
+        if n <= 0:
+            return []
+        buf, start, end, _ = self._take(n)
+        lines = _lines_of(buf[start:end])
         self.lineno += len(lines)
         return lines
 
@@ -425,45 +522,50 @@ class _Reader:
             if not s:
                 raise self._err(f"truncated frame{_at(step)}: file ends inside the header")
 
-    def _check_rows(self, h: _Header, lines: list):
-        if len(lines) < h.n:
+    def _rows(self, h: _Header, parse: bool):
+        """The frame's n rows, checked as whole rows of this frame: not cut by the end of
+        the file or by the next 'ITEM:' header, the last one ending its line; parsed when
+        ``parse``.  The search for a header among the rows is made only where the parser
+        found a row that is not numbers (a header line never is)."""
+        if h.n == 0:
+            return np.zeros((0, len(h.columns))) if parse else None
+        buf, start, end, complete = self._take(h.n)
+        tail = complete < h.n and end > start and buf[end - 1] != 10
+        rows = complete + tail
+        self.lineno += rows
+        if rows < h.n:
             raise self._err(f"truncated frame at step {h.step}: NUMBER OF {h.count_label} is "
-                            f"{h.n} but the file ends after {len(lines)} rows")
-        k = _first_item_row(lines)
+                            f"{h.n} but the file ends after {rows} rows")
+        data = None
+        if parse and not tail:
+            data, clean = _parse_rows(buf, start, end, h.n, len(h.columns))
+            if clean:
+                return data
+        self._no_header_among(h, buf, start, end)
+        if tail:
+            raise self._err(f"truncated frame at step {h.step}: the last row has no end of line "
+                            "(file cut short inside the row?)", h.data_line + rows - 1)
+        if parse:
+            return _parse_table(_lines_of(buf[start:end]), h.columns, self.path, h.data_line,
+                                f"step {h.step}: ")
+        return None
+
+    def _no_header_among(self, h, buf, start, end):
+        if buf.startswith(b"ITEM", start):
+            k = 0
+        else:
+            at = buf.find(b"\nITEM", start, end)
+            k = None if at < 0 else buf.count(b"\n", start, at) + 1
         if k is not None:
             raise self._err(f"truncated frame at step {h.step}: NUMBER OF {h.count_label} "
                             f"is {h.n} but only {k} rows come before the next 'ITEM:'",
                             h.data_line + k)
-        self._check_eol(h, lines, h.data_line + len(lines) - 1)
-
-    def _check_eol(self, h: _Header, lines: list, line: int):
-        """The last row must end with a newline: one cut short inside its last number would
-        otherwise read as a complete row with a wrong value."""
-        if lines and not lines[-1].endswith("\n"):
-            raise self._err(f"truncated frame at step {h.step}: the last row has no end of line "
-                            "(file cut short inside the row?)", line)
 
     def skip_data(self, h: _Header):
-        done = 0
-        while done < h.n:
-            chunk = min(h.n - done, 65536)
-            lines = self._readlines(chunk)
-            k = _first_item_row(lines)
-            if k is not None:
-                raise self._err(f"truncated frame at step {h.step}: NUMBER OF "
-                                f"{h.count_label} is {h.n} but only {done + k} rows come "
-                                "before the next 'ITEM:'", h.data_line + done + k)
-            if len(lines) < chunk:
-                raise self._err(f"truncated frame at step {h.step}: NUMBER OF {h.count_label} "
-                                f"is {h.n} but the file ends after {done + len(lines)} rows")
-            done += chunk
-            if done == h.n:
-                self._check_eol(h, lines, h.data_line + done - 1)
+        self._rows(h, parse=False)
 
     def read_data(self, h: _Header) -> np.ndarray:
-        lines = self._readlines(h.n)
-        self._check_rows(h, lines)
-        return _parse_table(lines, h.columns, self.path, h.data_line, f"step {h.step}: ")
+        return self._rows(h, parse=True)
 
 
 _BOUNDARY_CODES = {0: "p", 1: "f", 2: "s", 3: "m"}
@@ -627,6 +729,28 @@ def _int64(tokens) -> Optional[int]:
 
 
 _INT_RE = re.compile(r"[+-]?[0-9]{1,19}")
+
+
+_TOKEN_RE = re.compile(rb"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+
+
+def _parse_rows(buf, start: int, end: int, n: int, ncol: int):
+    """(data, clean): rows of numbers by the compiled parser (cg.io.fastparse), rows off its
+    fast path through float(); clean is False where a row is not plain numbers, and the
+    caller then goes through _parse_table, which names the first bad line.  The values are
+    those of np.loadtxt, bit for bit, in every case."""
+    data, flag, starts = fastparse.parse_rows(buf, start, end, n, ncol)
+    if flag.any():
+        for r in np.flatnonzero(flag):
+            row = buf[starts[r]:buf.find(b"\n", starts[r], end)]
+            toks = [t for t in bytes(row).replace(b"\t", b" ").split(b" ") if t]
+            if (flag[r] == 2 or len(toks) != ncol
+                    or not all(_TOKEN_RE.fullmatch(t) for t in toks)):
+                return None, False
+            data[r] = [float(t) for t in toks]
+        if not np.isfinite(data).all():
+            return None, False
+    return data, True
 
 
 def _parse_table(lines, columns, path, first_line, ctx=""):
@@ -1136,24 +1260,42 @@ def _particles(h: _Header, data: np.ndarray):
 
 
 class _IdMap:
+    """Particle id -> row of the particle dump.  Dense ids (LIGGGHTS numbers atoms 1..N) go
+    through a lookup table; others through a sorted copy."""
+
     def __init__(self, ids, path, step):
-        self.order = np.argsort(ids, kind="stable")
-        self.sorted = ids[self.order]
         self.path, self.step = path, step
+        ids = np.asarray(ids, dtype=np.int64)
+        self.lut = None
+        if ids.size and ids.min() >= 0 and ids.max() < 4 * ids.size + 1024:
+            self.lut = np.full(int(ids.max()) + 1, -1, dtype=np.int64)
+            self.lut[ids[::-1]] = np.arange(ids.size - 1, -1, -1)
+        else:
+            self.order = np.argsort(ids, kind="stable")
+            self.sorted = ids[self.order]
+
+    def _lookup(self, q):
+        """(rows, found) for ids q."""
+        if self.lut is not None:
+            inside = (q >= 0) & (q < self.lut.size)
+            rows = np.where(inside, self.lut[np.where(inside, q, 0)], -1)
+            return rows, rows >= 0
+        if not self.sorted.size:
+            return np.zeros(q.shape, np.int64), np.zeros(q.shape, bool)
+        k = np.clip(np.searchsorted(self.sorted, q), 0, self.sorted.size - 1)
+        return self.order[k], self.sorted[k] == q
 
     def contains(self, q):
-        k = np.clip(np.searchsorted(self.sorted, q), 0, max(self.sorted.size - 1, 0))
-        return (self.sorted.size > 0) & (self.sorted[k] == q) if self.sorted.size else np.zeros(q.shape, bool)
+        return self._lookup(np.asarray(q, dtype=np.int64))[1]
 
     def index(self, q, cpath, line0, what):
         q = np.asarray(q, dtype=np.int64)
-        ok = self.contains(q)
+        rows, ok = self._lookup(q)
         if not ok.all():
             k = int(np.argmin(ok))
             raise DumpError(f"{cpath}: line {line0 + k}: {what} {q[k]} is not in the particle "
                             f"dump {self.path} (step {self.step})")
-        k = np.searchsorted(self.sorted, q)
-        return self.order[k]
+        return rows
 
 
 def _colmap(h: _Header) -> tuple:
