@@ -70,7 +70,7 @@ bench-scale: venv
 
 # issue 14: cg fields end to end on the bench lattice as LIGGGHTS text dumps (start-up, read, loops, write)
 bench-e2e: venv
-	$(PY) -m cg.bench_e2e
+	$(PY) -m cg.bench_e2e --readme README.md
 
 # --- thesis test suite (pipelines/) ------------------------------------------------------
 iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test: deb venv

@@ -86,7 +86,8 @@ def run(repeat=3, shape=50, n=47):
             e2e.append(time.perf_counter() - t)
         startup = []
         warm = ("import cg.cli, cg.fields, cg._core as c, numpy as np; "
-                "c._phi_grad if hasattr(c, '_phi_grad') else None")
+                "c._phi_grad if hasattr(c, '_phi_grad') else None; "
+                "from cg.io import fastparse as fp; fp.parse_rows(b'1 2\\n', 0, 4, 1, 2)")
         for _ in range(repeat):
             t = time.perf_counter()
             subprocess.run([sys.executable, "-c", warm], check=True, env=env)
@@ -115,12 +116,54 @@ def run(repeat=3, shape=50, n=47):
                     "write": wr}, "load": os.getloadavg()[0], "cpus": os.cpu_count()}
 
 
+def block(r) -> str:
+    """The README's ``bench-e2e`` block: the figures of one run, against the targets."""
+    import subprocess as sp
+    try:
+        code = sp.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                      cwd=Path(__file__).parent, check=True).stdout.strip()
+    except (OSError, sp.CalledProcessError):
+        code = "unknown"
+    mb = sum(r["dump_bytes"].values()) / 2 ** 20
+    lines = [f"Written by `make bench-e2e` (code {code}, {time.strftime('%Y-%m-%d')}, "
+             f"{r['cpus']} CPUs, load average {r['load']:.2f} at the end): {r['particles']} "
+             f"particles, {r['contacts']} contacts, {mb:.0f} MB of text dumps, "
+             f"{'×'.join(map(str, r['grid']))} grid, best of {len(r['all']['end_to_end'])}.",
+             "", "| stage | best (s) | all runs (s) | target (s) |", "|---|---|---|---|"]
+    for k in ("end_to_end", "startup", "read", "compute", "write"):
+        tgt = TARGETS.get(k)
+        verdict = "—" if tgt is None else f"≤ {tgt:g}: {'met' if r['best'][k] <= tgt else 'missed'}"
+        lines.append(f"| {k.replace('_', ' ')} | {r['best'][k]:.3f} | "
+                     f"{', '.join(f'{x:.3f}' for x in r['all'][k])} | {verdict} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--shape", type=int, default=50)
+    ap.add_argument("--n", type=int, default=47, help="lattice of n^3 spheres (47: the bench case)")
+    ap.add_argument("--readme", help="also write the figures into this README's bench-e2e block "
+                                     "(run from the repository: uses pipelines.readme)")
     a = ap.parse_args(argv)
-    r = run(repeat=a.repeat, shape=a.shape)
+    if a.readme:                      # a README without the block fails before the bench runs
+        try:
+            from pipelines.readme import ReadmeError, markers, replace_block
+        except ImportError:
+            print("bench-e2e: --readme needs the repository's pipelines package (run from the "
+                  "repository root)", file=sys.stderr)
+            return 2
+        try:
+            text = Path(a.readme).read_text()
+        except OSError as e:
+            print(f"bench-e2e: {a.readme}: cannot read ({e.strerror or e})", file=sys.stderr)
+            return 2
+        start, end = markers("bench-e2e")
+        if text.count(start) != 1 or text.count(end) != 1 or text.find(end) < text.find(start):
+            print(f"bench-e2e: {a.readme}: needs exactly one '{start}' followed by one '{end}'",
+                  file=sys.stderr)
+            return 2
+    r = run(repeat=a.repeat, shape=a.shape, n=a.n)
     mb = sum(r["dump_bytes"].values()) / 2 ** 20
     print(f"bench-e2e: {r['particles']} particles, {r['contacts']} contacts ({mb:.0f} MB of text "
           f"dumps), {a.shape}^3 grid, fields {','.join(r['fields'])}; {r['cpus']} CPUs, "
@@ -130,6 +173,12 @@ def main(argv=None):
         tgt = TARGETS.get(k)
         mark = "" if tgt is None else f"   target <= {tgt:g} s: {'met' if v <= tgt else 'MISSED'}"
         print(f"  {k:<11s} {v:7.3f} s   (all: {', '.join(f'{x:.3f}' for x in r['all'][k])}){mark}")
+    if a.readme:
+        try:
+            print(f"bench-e2e: wrote the bench-e2e block of {replace_block(a.readme, 'bench-e2e', block(r))}")
+        except ReadmeError as e:
+            print(f"bench-e2e: {e}", file=sys.stderr)
+            return 2
     return 0
 
 

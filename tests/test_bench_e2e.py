@@ -22,3 +22,26 @@ def test_run_times_every_stage():
     assert set(r["best"]) == {"end_to_end", "startup", "read", "compute", "write"}
     assert all(v > 0 for v in r["best"].values())
     assert r["particles"] == 216 and r["grid"] == [6, 6, 6]
+
+
+def test_readme_block_holds_the_run_figures(tmp_path, capsys):
+    from cg import bench_e2e
+
+    r = {"particles": 216, "contacts": 540, "grid": [6, 6, 6], "cpus": 2, "load": 0.5,
+         "dump_bytes": {"a": 2 ** 20}, "best": {"end_to_end": 0.7, "startup": 0.25, "read": 0.1,
+                                               "compute": 0.31, "write": 0.05},
+         "all": {"end_to_end": [0.8, 0.7], "startup": [0.25, 0.3], "read": [0.1, 0.2],
+                 "compute": [0.31, 0.4], "write": [0.05, 0.06]}}
+    b = bench_e2e.block(r)
+    assert "| end to end | 0.700 | 0.800, 0.700 | ≤ 0.6: missed |" in b
+    assert "| startup | 0.250 | 0.250, 0.300 | ≤ 0.3: met |" in b
+    assert "| write | 0.050 | 0.050, 0.060 | — |" in b and "best of 2" in b
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n<!-- bench-e2e:start -->\nold\n<!-- bench-e2e:end -->\ntail\n")
+    assert bench_e2e.main(["--repeat", "1", "--shape", "6", "--n", "6", "--readme", str(readme)]) == 0
+    text = readme.read_text()
+    assert "old" not in text and text.endswith("<!-- bench-e2e:end -->\ntail\n")
+    assert "| read |" in text and "216 particles" in text
+    readme.write_text("no markers\n")
+    assert bench_e2e.main(["--repeat", "1", "--shape", "6", "--n", "6", "--readme", str(readme)]) == 2
+    assert "needs exactly one '<!-- bench-e2e:start -->'" in capsys.readouterr().err
