@@ -218,6 +218,9 @@ class Setup:
         except simparams.SimParamsError as e:
             raise PipelineError(str(e)) from None
         self.dt = self.params["dt"]
+        # driving starts once the tyre carries its load (in.wheel); a run from before that
+        # recorded nothing and started at TLOAD
+        self.drive_start = float(self.params.get("drive_start", self.v["TLOAD"]))
         self.geo = read_include_vars(self.rundir / "meshes" / "wheel.in")
         self.size = size
         cfg = SIZES[size]
@@ -270,7 +273,7 @@ class Setup:
     def in_window(self, step):
         t = step * self.dt
         xw, _ = self.wheel_at(step)
-        steady = t >= float(self.v["TLOAD"]) + float(self.v["TRAMP"])
+        steady = t >= self.drive_start + float(self.v["TRAMP"])
         return bool(steady and xw >= self.x_lo + self.end_margin and xw <= self.x_hi - self.end_margin)
 
     def as_dict(self):
@@ -531,6 +534,8 @@ def analyse(setup: Setup, cg):
         "sinkage_mean_m": float(np.mean(wl["sinkage"][m_log])),
         "sinkage_end_m": float(wl["sinkage"][-1]),
         "speed_m_s": float(setup.v["V"]), "slip": float(setup.v["SLIP"]),
+        "drive_start_s": setup.drive_start,
+        "Fz_avg_at_drive_start_N": float(np.interp(setup.drive_start, wl["time"], wl["Fz_avg"])),
         "window_time_s": [t_lo, t_hi], "window_x_m": [win[0]["x_wheel"], win[-1]["x_wheel"]],
         "frames_in_window": len(win),
     }
@@ -881,7 +886,8 @@ def render_report(data):
     L.append(f"| tyre | R = {r['RW']:.4g} m (scale {w['scale']:.3g} of the thesis' 0.75 m), width {r['WW']:.4g} m, "
              f"{r['NLUG']} lugs of {r['TREAD']:.3g} m, friction {r['sim_params']['friction_tyre']:g} |")
     L.append(f"| load | target {w['load_target_N']:.4g} N ({w['vehicle_mass_kg']:g} kg / {w['n_wheels']:g} wheels "
-             f"× scale²); mean F_z in window "
+             f"× scale²); pressed in at rest until t = {w['drive_start_s']:.3g} s, when the mean F_z "
+             f"was {w['Fz_avg_at_drive_start_N']:.4g} N; mean F_z in window "
              f"{w['Fz_mean_N']:.4g} ± {w['Fz_sd_N']:.3g} N |")
     L.append(f"| drive | V = {w['speed_m_s']} m/s, slip {w['slip']}; mean traction F_x = {w['Fx_mean_N']:.4g} N "
              f"(F_x/F_z = {w['traction_ratio']:.3f}), torque T_y = {w['Ty_mean_Nm']:.4g} N m |")

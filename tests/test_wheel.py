@@ -136,6 +136,12 @@ def test_wheel_run_outputs(small):
     w = m["metrics"]["wheel"]
     # load control: the mean vertical force in the window within 25 % of the target
     assert w["Fz_mean_N"] == pytest.approx(w["load_target_N"], rel=0.25)
+    # driven only once loaded: at least TLOAD (0.08 s) at rest, and then either carrying the
+    # load or at TLOADMAX (0.3 s); the window starts after the speed ramp from there
+    assert 0.08 - 1e-9 <= w["drive_start_s"] <= 0.3 + 1e-3
+    assert w["Fz_avg_at_drive_start_N"] >= w["load_target_N"] or w["drive_start_s"] >= 0.3
+    assert w["window_time_s"][0] >= w["drive_start_s"] + 0.04 - 1e-9
+    assert f"until t = {w['drive_start_s']:.3g} s" in (res / "report.md").read_text()
     assert w["Fx_mean_N"] > 0                       # driven with positive slip: traction forward
     assert m["metrics"]["patch"]["area_m2"] > 0
     assert set(m["metrics"]["halfspace"]["areas"]) == {"A", "B", "C", "D"}
