@@ -2,8 +2,9 @@
 spheres, 304 842 contacts) written as LIGGGHTS text dumps, then ``cg fields`` from the shell
 on a 50³ grid with MercuryCG's set of fields (density, velocity, volume fraction, contact and
 kinetic stress; Gaussian w = 1), best of ``--repeat``.  The split is measured in this process
-on the same files: start-up (a fresh interpreter importing the CLI and loading the compiled
-loops from the numba cache), reading, the loops, writing (.vti and .npz).
+on the same files: start-up (a fresh interpreter importing the CLI, loading the compiled
+loops from the numba cache and making numba's first call, one of the text parser), reading,
+the loops, writing (.vti and .npz).
 
 Targets of issue 14 on the 2-core machine: end to end ≤ 0.6 s; reading ≤ 0.2 s; start-up
 ≤ 0.3 s; loops ≤ 0.3 s.  The figures printed are this machine's, now.
