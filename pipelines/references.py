@@ -22,6 +22,7 @@ Strain definitions (both are returned where it matters, see :func:`normal_strain
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 WALLS = ("xlo", "xhi", "ylo", "yhi", "zlo", "zhi")
 AXIS_OF_WALL = {"xlo": 0, "xhi": 0, "ylo": 1, "yhi": 1, "zlo": 2, "zhi": 2}
@@ -136,6 +137,26 @@ def _unit_ball_lattice(n=BOX_LATTICE_N):
     return p[(p * p).sum(1) <= 1.0]
 
 
+@njit(cache=True)
+def _lattice_shares(x, r, pts, lo, hi):
+    """Share of each sphere's lattice points x + r·p inside [lo, hi] (count / points, the
+    numbers numpy's mean of the same comparisons gives)."""
+    out = np.empty(x.shape[0])
+    for s in range(x.shape[0]):
+        k = 0
+        for q in range(pts.shape[0]):
+            inside = True
+            for a in range(3):
+                v = x[s, a] + r[s] * pts[q, a]
+                if v < lo[a] or v > hi[a]:
+                    inside = False
+                    break
+            if inside:
+                k += 1
+        out[s] = k / pts.shape[0]
+    return out
+
+
 def mass_in_box(positions, radii, masses, lo, hi, n=BOX_LATTICE_N, chunk=64):
     """Mass of the spheres' material inside the box [lo, hi]: each sphere's mass times the share
     of its volume inside.  Wholly inside: 1; wholly outside: 0; cut by one face: the cap,
@@ -158,10 +179,9 @@ def mass_in_box(positions, radii, masses, lo, hi, n=BOX_LATTICE_N, chunk=64):
         total += float(np.dot(m[one], h * h * (3 * ro - h) / (4 * ro**3)))
     many = np.flatnonzero(~outside & (ncut >= 2))
     pts = _unit_ball_lattice(n)
+    share = _lattice_shares(x[many], r[many], pts, lo, hi)
     for k in range(0, many.size, chunk):
-        c = many[k:k + chunk]
-        q = x[c, None, :] + r[c, None, None] * pts[None]
-        total += float(np.dot(m[c], np.all((q >= lo) & (q <= hi), axis=2).mean(axis=1)))
+        total += float(np.dot(m[many[k:k + chunk]], share[k:k + chunk]))
     return total
 
 
