@@ -22,6 +22,8 @@ Bit for bit what ``np.loadtxt`` and ``float()`` give, by construction:
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
@@ -164,3 +166,19 @@ def nth_newline(buf, start: int, n: int):
         have += k
         pos += step
     return -1, have
+
+
+def count_newlines(buf, start: int, stop: int) -> int:
+    """Newlines in buf[start:stop] (buf: bytes, bytearray or mmap)."""
+    return int(np.count_nonzero(np.frombuffer(buf, dtype=np.uint8)[start:stop] == 10))
+
+
+@njit(cache=True)
+def first_not_integral(a, lo, hi):
+    """Index of the first value of a that is not an integer in [lo, hi] (NaN included), or -1:
+    the check of id columns read as float64, in one pass."""
+    for k in range(a.shape[0]):
+        v = a[k]
+        if not (v >= lo and v <= hi) or v != math.floor(v):
+            return k
+    return -1

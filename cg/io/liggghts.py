@@ -78,6 +78,8 @@ from __future__ import annotations
 
 import glob as _glob
 import gzip
+import io
+import mmap
 import os
 import re
 import zlib
@@ -303,6 +305,15 @@ class _ByteLines:
         self._buf = b""
         self._pos = 0
         self._eof = False
+        self._map = None
+        if isinstance(raw, io.BufferedReader):
+            # a plain file is mapped: its rows are parsed where the page cache holds them
+            try:
+                self._map = mmap.mmap(raw.fileno(), 0, access=mmap.ACCESS_READ)
+            except (OSError, ValueError):      # empty file, or one that cannot be mapped
+                self._map = None
+            if self._map is not None:
+                self._buf, self._eof = self._map, True
 
     def _more(self, size=0) -> bool:
         """Append up to max(size, CHUNK) bytes, read straight into the new buffer."""
@@ -364,6 +375,12 @@ class _ByteLines:
         return buf, start, end, have
 
     def close(self):
+        if self._map is not None:
+            self._buf = b""
+            try:
+                self._map.close()
+            except BufferError:                # an array still views it: closed when freed
+                pass
         self._raw.close()
 
 
@@ -551,11 +568,11 @@ class _Reader:
         return None
 
     def _no_header_among(self, h, buf, start, end):
-        if buf.startswith(b"ITEM", start):
+        if buf[start:start + 4] == b"ITEM":
             k = 0
         else:
             at = buf.find(b"\nITEM", start, end)
-            k = None if at < 0 else buf.count(b"\n", start, at) + 1
+            k = None if at < 0 else fastparse.count_newlines(buf, start, at) + 1
         if k is not None:
             raise self._err(f"truncated frame at step {h.step}: NUMBER OF {h.count_label} "
                             f"is {h.n} but only {k} rows come before the next 'ITEM:'",
@@ -1145,9 +1162,8 @@ _MAX_INTEGRAL = 2.0 ** 53
 
 
 def _integral(a, path, what, line0, positive=True):
-    bad = (a != np.round(a)) | ((a < 1) if positive else (a < 0)) | (a > _MAX_INTEGRAL)
-    if bad.any():
-        k = int(np.argmax(bad))
+    k = int(fastparse.first_not_integral(a, 1.0 if positive else 0.0, _MAX_INTEGRAL))
+    if k >= 0:
         big = " (too large)" if _MAX_INTEGRAL < a[k] and a[k] == np.round(a[k]) else ""
         raise DumpError(f"{path}: line {line0 + k}: {what} {float(a[k])!r} is not a "
                         f"{'positive' if positive else 'non-negative'} integer{big}")
@@ -1342,7 +1358,7 @@ class _Resolver:
             if name == "periodic":
                 if not np.isin(v, (0.0, 1.0)).all():
                     return "the periodic-flag column holds values other than 0 and 1"
-            elif (v != np.round(v)).any() or (v < (1 if name in ids else 0)).any():
+            elif fastparse.first_not_integral(v, 1.0 if name in ids else 0.0, np.inf) >= 0:
                 return f"the {name} column holds values that are not integer ids"
             elif name in ids and idmap is not None and not idmap.contains(v.astype(np.int64)).all():
                 return f"the {name} column holds values that are not particle ids"
