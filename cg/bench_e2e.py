@@ -117,14 +117,9 @@ def run(repeat=3, shape=50, n=47):
                     "write": wr}, "load": os.getloadavg()[0], "cpus": os.cpu_count()}
 
 
-def block(r) -> str:
-    """The README's ``bench-e2e`` block: the figures of one run, against the targets."""
-    import subprocess as sp
-    try:
-        code = sp.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                      cwd=Path(__file__).parent, check=True).stdout.strip()
-    except (OSError, sp.CalledProcessError):
-        code = "unknown"
+def block(r, code="`unknown`") -> str:
+    """The README's ``bench-e2e`` block: the figures of one run, against the targets; ``code``
+    says which code ran (pipelines.jsonio.commit_label)."""
     mb = sum(r["dump_bytes"].values()) / 2 ** 20
     lines = [f"Written by `make bench-e2e` (code {code}, {time.strftime('%Y-%m-%d')}, "
              f"{r['cpus']} CPUs, load average {r['load']:.2f} at the end): {r['particles']} "
@@ -149,21 +144,18 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.readme:                      # a README without the block fails before the bench runs
         try:
-            from pipelines.readme import ReadmeError, markers, replace_block
+            from pipelines.jsonio import code_version, commit_label
+            from pipelines.readme import ReadmeError, check, replace_block
         except ImportError:
             print("bench-e2e: --readme needs the repository's pipelines package (run from the "
                   "repository root)", file=sys.stderr)
             return 2
         try:
-            text = Path(a.readme).read_text()
-        except OSError as e:
-            print(f"bench-e2e: {a.readme}: cannot read ({e.strerror or e})", file=sys.stderr)
+            check(a.readme, "bench-e2e")
+        except ReadmeError as e:
+            print(f"bench-e2e: {e}", file=sys.stderr)
             return 2
-        start, end = markers("bench-e2e")
-        if text.count(start) != 1 or text.count(end) != 1 or text.find(end) < text.find(start):
-            print(f"bench-e2e: {a.readme}: needs exactly one '{start}' followed by one '{end}'",
-                  file=sys.stderr)
-            return 2
+        code = commit_label(code_version())
     r = run(repeat=a.repeat, shape=a.shape, n=a.n)
     mb = sum(r["dump_bytes"].values()) / 2 ** 20
     print(f"bench-e2e: {r['particles']} particles, {r['contacts']} contacts ({mb:.0f} MB of text "
@@ -176,7 +168,7 @@ def main(argv=None):
         print(f"  {k:<11s} {v:7.3f} s   (all: {', '.join(f'{x:.3f}' for x in r['all'][k])}){mark}")
     if a.readme:
         try:
-            print(f"bench-e2e: wrote the bench-e2e block of {replace_block(a.readme, 'bench-e2e', block(r))}")
+            print(f"bench-e2e: wrote the bench-e2e block of {replace_block(a.readme, 'bench-e2e', block(r, code))}")
         except ReadmeError as e:
             print(f"bench-e2e: {e}", file=sys.stderr)
             return 2

@@ -73,3 +73,9 @@ def code_version(root=None) -> dict:
     except (OSError, subprocess.SubprocessError):
         return {"commit": None}
     return {"commit": head.stdout.strip(), "dirty": dirty}
+
+
+def commit_label(code) -> str:
+    """A code_version() as README stamps print it: the commit's first 12 characters in
+    backticks, ' (modified)' when tracked files differed from it."""
+    return f"`{(code.get('commit') or 'unknown')[:12]}`" + (" (modified)" if code.get("dirty") else "")

@@ -16,9 +16,9 @@ def markers(name):
     return f"<!-- {name}:start -->", f"<!-- {name}:end -->"
 
 
-def replace_block(readme, name, block):
-    """Replace the text between the ``name`` markers of ``readme`` by ``block``; the file is
-    rewritten (temp name, then rename) only when the text changes."""
+def check(readme, name) -> str:
+    """The text of ``readme``, which must hold the ``name`` block's markers once each, in order
+    (ReadmeError otherwise): callers check before long work whose result goes there."""
     readme = Path(readme)
     start, end = markers(name)
     try:
@@ -28,6 +28,16 @@ def replace_block(readme, name, block):
     i, j = text.find(start), text.find(end)
     if i < 0 or j < 0 or j < i or text.count(start) != 1 or text.count(end) != 1:
         raise ReadmeError(f"{readme}: needs exactly one '{start}' followed by one '{end}'")
+    return text
+
+
+def replace_block(readme, name, block):
+    """Replace the text between the ``name`` markers of ``readme`` by ``block``; the file is
+    rewritten (temp name, then rename) only when the text changes."""
+    readme = Path(readme)
+    start, end = markers(name)
+    text = check(readme, name)
+    i, j = text.find(start), text.find(end)
     new = text[: i + len(start)] + "\n" + block.rstrip("\n") + "\n" + text[j:]
     if new != text:
         with atomic_path(readme) as tmp:

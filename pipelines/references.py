@@ -180,7 +180,7 @@ def mass_in_box(positions, radii, masses, lo, hi, n=BOX_LATTICE_N, chunk=64):
     many = np.flatnonzero(~outside & (ncut >= 2))
     pts = _unit_ball_lattice(n)
     share = _lattice_shares(x[many], r[many], pts, lo, hi)
-    for k in range(0, many.size, chunk):
+    for k in range(0, many.size, chunk):        # summed by chunks, as the numbers always were
         total += float(np.dot(m[many[k:k + chunk]], share[k:k + chunk]))
     return total
 

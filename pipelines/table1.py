@@ -18,6 +18,7 @@ from pathlib import Path
 from cg.vtk import atomic_path
 
 from .config import QUANTITY_LABELS, TESTS, VARIANT_OF
+from .jsonio import commit_label
 from .readme import ReadmeError, replace_block
 from .report import ROWS, VERDICTS, _pm, count_verdicts, headline, thesis_entry, verdict
 from .run import ENGINES, ROOT, result_dir
@@ -123,8 +124,7 @@ def stamp(runs) -> str:
     """Which code and which runs the numbers came from."""
     if not runs:
         return "No test has been run."
-    commits = sorted({f"`{(r['commit'] or 'unknown')[:12]}`" + (" (modified)" if r.get("dirty") else "")
-                      for r in runs})
+    commits = sorted({commit_label(r) for r in runs})
     sims = sorted(r["simulated"] for r in runs if r.get("simulated"))
     ana = sorted(r["analysed"] for r in runs if r.get("analysed"))
     span = (lambda v: "—" if not v else v[0][:10] if v[0][:10] == v[-1][:10] else f"{v[0][:10]} to {v[-1][:10]}")

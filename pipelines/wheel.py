@@ -45,7 +45,7 @@ import numpy as np
 from cg.driver import FrameAnalysis
 
 from . import simparams
-from .jsonio import clean as _clean, code_version, read_text as _read, write_json as _write_json
+from .jsonio import clean as _clean, code_version, commit_label, read_text as _read, write_json as _write_json
 from .run import PipelineError
 
 log = logging.getLogger("pipelines.wheel")
@@ -999,8 +999,7 @@ def _pct(v):
 
 
 def _stamp(code, analysed):
-    commit = f"`{(code.get('commit') or 'unknown')[:12]}`" + (" (modified)" if code.get("dirty") else "")
-    return f"code {commit}, analysed {analysed[:10]}"
+    return f"code {commit_label(code)}, analysed {analysed[:10]}"
 
 
 def readme_block(data):

@@ -553,7 +553,6 @@ class _Reader:
         if rows < h.n:
             raise self._err(f"truncated frame at step {h.step}: NUMBER OF {h.count_label} is "
                             f"{h.n} but the file ends after {rows} rows")
-        data = None
         if parse and not tail:
             data, clean = _parse_rows(buf, start, end, h.n, len(h.columns))
             if clean:
@@ -722,15 +721,6 @@ def _open(path, columns=None, role="dump"):
                             "'id type x y z ...' (iter_frames: columns=...)")
         return _BinaryReader(path, columns)
     return _Reader(path)
-
-
-def _first_item_row(lines):
-    """Index of the first row that starts with 'ITEM' (the next frame's header), else None;
-    one search of the joined rows (C speed), the row found only when there is one."""
-    joined = "".join(lines)
-    if not (joined.startswith("ITEM") or "\nITEM" in joined):
-        return None
-    return next(k for k, s in enumerate(lines) if s.startswith("ITEM"))
 
 
 def _at(step) -> str:
