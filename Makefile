@@ -75,7 +75,8 @@ bench-e2e: venv
 # --- thesis test suite (pipelines/) ------------------------------------------------------
 iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test: deb venv
 	$(PY) -m pipelines.run $(@:-test=) --size $(SIZE) --engine $(ENGINE) --np $(NP) \
-	      --workers $(WORKERS) --runs $(RUNS) --results $(RESULTS) $(if $(SAME_SAMPLE),--same-sample)
+	      --workers $(WORKERS) --runs $(RUNS) --results $(RESULTS) $(if $(SAME_SAMPLE),--same-sample) \
+	      $(if $(filter iso-test,$@),$(if $(filter full,$(SIZE)),$(if $(filter liggghts,$(ENGINE)),--readme README.md)))
 
 wheel-test: deb venv
 	$(PY) -m pipelines.wheel --size $(SIZE) --np $(NP) --runs $(RUNS) --results $(RESULTS)

@@ -275,6 +275,10 @@ def _details(spec, m, r):
                          f"settling released ({q['potential_released_J']:.4g} J)")
         if parts:
             L.append("- How quasi-static: " + "; ".join(parts) + " (`quasi_static` in metrics.json).")
+    if m.get("sample"):
+        from .sample import describe
+
+        L.append(describe(m["sample"]))
     lat = m.get("lattice")
     if lat:
         L.append(f"- Did the lattice hold: the six wall pressures at the end spread by "

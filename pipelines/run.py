@@ -171,8 +171,10 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
     if settings["vars"]:
         cmd.append(f"VARS={settings['vars']}")
     env = dict(os.environ, SAMPLES=str(samples))
-    if not sample_file.is_file():
+    sample_created = not sample_file.is_file()
+    if sample_created:
         log.info("sample %s is missing: run.sh creates it first", sample_dir)
+    load0 = os.getloadavg()[0]
     log.info("simulation: %s", " ".join(shlex.quote(c) for c in cmd))
     t0 = time.time()
     logf = rundir / "pipeline_sim.log"
@@ -199,7 +201,9 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
     done = {"settings": settings, "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "wall_clock_s": round(wall, 1), "runtime_txt": _read(rundir / "runtime.txt"),
             "command": cmd, "sample": str(sample_dir),
-            "sample_stamp": _stamp(sample_file), "code": code_version()}
+            "sample_stamp": _stamp(sample_file), "code": code_version(),
+            "sample_created": sample_created, "cpus": os.cpu_count(),
+            "load_average": [load0, os.getloadavg()[0]]}
     _write_json(marker, done)
     log.info("simulation: done in %.1f s (%s)", wall, done["runtime_txt"])
     return done
@@ -492,6 +496,12 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
     metrics["quasi_static"] = quasistatic.measures(
         spec.kind, wl, ke_t, ke_v, d, rho_s, info.get("window"), shear_log=ctx.shear_log,
         total_mass=ctx.total_mass, gravity=params["gravity"], zc=zc)
+    from . import sample as sample_stats
+
+    try:
+        metrics["sample"] = sample_stats.statistics(r0, ref.box_lengths(wl)[0], sim_info.get("sample"))
+    except ValueError as e:
+        raise PipelineError(str(e)) from None
     return report.write_outputs(spec, resdir, metrics, run_info, figs, other=other)
 
 
@@ -550,7 +560,10 @@ def _select_times(spec, ctx, times):
 # ---------------------------------------------------------------------------------------------
 def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="results", vars_=None,
         width_d=None, force_sim=False, force_cg=False, quiet=False, timeout=None, figures=True,
-        workers=1, scheduler=None, same_sample=False):
+        workers=1, scheduler=None, same_sample=False, readme=None):
+    """One thesis test end to end.  With ``readme`` (the main job, ``make iso-test``), a run
+    that made its sample and simulation afresh rewrites the README's ``<test>-time`` block
+    with its measured times (:func:`time_block`)."""
     get_engine(engine)
     if name not in TESTS:
         raise PipelineError(f"unknown test {name!r}; known: {', '.join(TESTS)}")
@@ -572,6 +585,13 @@ def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="resul
         log.info("size small: running LIGGGHTS on 1 rank (a few hundred particles: MPI only adds "
                  "overhead)")
         np_ = 1
+    if readme is not None:
+        from .readme import ReadmeError, check
+
+        try:
+            check(readme, f"{name}-time")
+        except ReadmeError as e:
+            raise PipelineError(str(e)) from None
     t_all = time.perf_counter()
     timings = {}
     t0 = time.perf_counter()
@@ -591,7 +611,55 @@ def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="resul
     # rewrite with the final timings
     out = analyse_total(resdir, timings)
     log.info("done: %s (%.1f s); report %s", spec.title, timings["total_s"], resdir / "report.md")
+    if readme is not None:
+        if sim_info.get("sample_created") and timings["simulation_s"] > 0.5 * sim_info.get("wall_clock_s", 0):
+            from .readme import ReadmeError, replace_block
+
+            try:
+                replace_block(readme, f"{name}-time", time_block(out))
+            except ReadmeError as e:
+                raise PipelineError(f"{e} (results are written)") from None
+            log.info("%s: block %s-time rewritten", readme, name)
+        else:
+            log.info("%s: block %s-time left as it is (this run reused its sample or simulation; "
+                     "remove %s and its sample for a fresh timing)", readme, name, rundir)
     return out
+
+
+def time_block(data):
+    """The README's sentence of run times for a run that made its sample (``metrics.json``)."""
+    from .jsonio import commit_label
+
+    r, m = data["run"], data["metrics"]
+    tm, sim, smp = r["timings"], r["simulation"], m.get("sample") or {}
+    la = [v for v in (sim.get("load_average") or []) if v is not None]
+    ncpu = sim.get("cpus")
+    load = (f"load average {max(la):.1f} on {ncpu} cores at the simulation's start or end"
+            + (": a shared machine, the times are upper bounds" if max(la) > ncpu + 0.5 else "")
+            if la and ncpu else "the machine's load was not recorded")
+    made = smp.get("creation_wall_clock_s")
+    test_s = _seconds(sim.get("runtime_txt"))
+    parts = []
+    if made is not None:
+        parts.append(f"sample creation {made:.0f} s"
+                     + (f" ({smp['steps']} steps; {smp['n_particles']} spheres, packing fraction "
+                        f"{smp['packing_fraction']:.4f}, wall pressures {min(smp['wall_pressures_Pa']):.0f}–"
+                        f"{max(smp['wall_pressures_Pa']):.0f} Pa when accepted)"
+                        if smp.get("steps") and smp.get("wall_pressures_Pa") else ""))
+    if test_s is not None:
+        parts.append(f"test {test_s:.0f} s")
+    parts += [f"coarse graining of {r['n_frames']} frames {tm['coarse_graining_s']:.0f} s",
+              f"analysis {tm['analysis_s']:.0f} s", f"figures {tm['plots_s']:.0f} s"]
+    return (f"`make {r['test']}-test` took **{tm['total_s'] / 60:.1f} min** here "
+            f"({r['engine_label']}, {sim['settings']['np']} ranks; {load}): " + ", ".join(parts)
+            + f" (code {commit_label(r['code'])}, run {r['analysed'][:10]}; written by the run).\n")
+
+
+def _seconds(text):
+    try:
+        return float(str(text).split()[0])
+    except (ValueError, IndexError):
+        return None
 
 
 def _load_metrics(resdir):
@@ -635,6 +703,9 @@ def make_parser():
     ap.add_argument("--force-cg", action="store_true", help="redo every CG frame")
     ap.add_argument("--no-figures", action="store_true", help="metrics and report only")
     ap.add_argument("-q", "--quiet", action="store_true", help="warnings only, no progress bars")
+    ap.add_argument("--readme", default=None,
+                    help="rewrite this README's '<test>-time' block when the run made its sample "
+                         "and simulation afresh (make iso-test at full size)")
     return ap
 
 
@@ -645,7 +716,7 @@ def main(argv=None):
     try:
         run(a.test, a.size, a.engine, a.np, a.runs, a.results, a.vars, a.width_d, a.force_sim,
             a.force_cg, a.quiet, a.timeout, not a.no_figures, a.workers, a.scheduler,
-            a.same_sample)
+            a.same_sample, a.readme)
     except PipelineError as e:
         print(f"pipelines.run: error: {e}", file=sys.stderr)
         return 2

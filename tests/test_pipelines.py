@@ -245,21 +245,36 @@ def work(tmp_path_factory):
     return tmp_path_factory.mktemp("pipelines")
 
 
-def _run(name, work, figures=True):
+def _run(name, work, figures=True, readme=None):
     from pipelines.run import run
     return run(name, "small", np_=1, runs=work / "runs", results=work / "results",
-               vars_=SMOKE_VARS, quiet=True, figures=figures)
+               vars_=SMOKE_VARS, quiet=True, figures=figures, readme=readme)
 
 
 @needs_liggghts
 def test_iso_smoke(work):
-    data = _run("iso", work)
+    readme = work / "README.md"
+    readme.write_text("# x\n<!-- iso-time:start -->\nold\n<!-- iso-time:end -->\n")
+    data = _run("iso", work, readme=readme)
     res = work / "results" / "iso-small"
+    # the run made its sample and simulation: its times replace the README block
+    block = readme.read_text().split("<!-- iso-time:start -->\n")[1].split("<!-- iso-time:end -->")[0]
+    smp = data["metrics"]["sample"]
+    assert block.startswith("`make iso-test` took **") and "old" not in block
+    assert f"sample creation {smp['creation_wall_clock_s']:.0f} s ({smp['steps']} steps; 300 spheres" in block
+    assert f"coarse graining of {data['run']['n_frames']} frames" in block
+    assert data["run"]["simulation"]["sample_created"] and smp["steps"] == 66000
     m = json.loads((res / "metrics.json").read_text())
     for key in ("rho", "P", "tr_eps", "tr_eps_eulerian", "tr_eps_rate", "S", "u_x", "v_x",
                 "boundary_distance_r", "sigma_xx"):
         assert key in m["metrics"], key
     assert "P_mean_stress" not in m["metrics"]          # one P row per test
+    # the sample it started from (measured: 300 spheres, packing fraction 0.5759, accepted at
+    # 972-1023 Pa)
+    smp = m["metrics"]["sample"]
+    assert smp == data["metrics"]["sample"] and smp["n_particles"] == 300 and abs(smp["packing_fraction"] - 0.5759) < 5e-4
+    assert smp["within_tolerance"] and 950 < smp["mean_pressure_Pa"] < 1050
+    assert "The sample: 300 spheres" in (res / "report.md").read_text()
     assert {c["quantity"] for c in m["comparison"]} >= {"rho", "P", "tr_eps", "u_x"}
     assert all(c["verdict"] in ("better", "worse", "within spread", "—") for c in m["comparison"])
     # bounds from the measured small-size run (300 spheres, R = 1.0 d; LIGGGHTS on 1 rank is
@@ -345,9 +360,13 @@ def test_iso_dask_workers_equal_serial(work):
     if not (res / "cg.pvd").is_file():
         _run("iso", work, figures=False)
     serial = {k: read_vti(res / f"cg_{k:05d}.vti")[1] for k in (0, 7, 40)}
+    readme = work / "README-reused.md"
+    text = "<!-- iso-time:start -->\nold\n<!-- iso-time:end -->\n"
+    readme.write_text(text)
     data = run("iso", "small", np_=1, runs=work / "runs", results=work / "results",
-               vars_=SMOKE_VARS, quiet=True, figures=False, force_cg=True, workers=2)
+               vars_=SMOKE_VARS, quiet=True, figures=False, force_cg=True, workers=2, readme=readme)
     assert data["run"]["timings"]["coarse_graining_s"] > 0
+    assert readme.read_text() == text         # a reused simulation times nothing: block kept
     for k, f in serial.items():
         g = read_vti(res / f"cg_{k:05d}.vti")[1]
         assert set(g) == set(f)

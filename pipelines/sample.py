@@ -1,0 +1,90 @@
+"""What the sample a test starts from is: its size, how dense, how close to the target pressure.
+
+Issue 14 asks for a faster sample protocol *with the same sample statistics* (full size:
+24 764 spheres, packing fraction 0.634 ± 0.005, the six wall pressures within 5 % of 1 kPa);
+this module measures those statistics for every test, so that a change of protocol shows in
+metrics.json (``sample``) and report.md instead of only in the run time.
+
+- packing fraction φ = Σ (4/3) π r³ / (L_x L_y L_z), with the particles of the test's first
+  frame (the sample as read back) and the wall box at the test's start (the sample's final
+  wall planes): the same volume the servo controlled;
+- wall pressures: the last row of the sample's ``post/servo.txt`` (both engines write it with
+  the columns ``step time Lx Ly Lz p_xlo p_xhi p_ylo p_yhi p_zlo p_zhi ke``), the state in
+  which the sample was accepted;
+- the sample's own run time (``runtime.txt``, where the engine's runner wrote one) and its
+  number of steps (the ``SAMPLE done at step N`` line of its ``screen.txt``).
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+P0 = 1000.0            # thesis App. A.2: the random sample is made at 1 kPa
+TOLERANCE = 0.05       # "within 5 % of 1.0 kPa"
+
+
+def _last_servo_row(path: Path):
+    rows = [ln.split() for ln in path.read_text().splitlines()
+            if ln.strip() and not ln.lstrip().startswith("#")]
+    if not rows:
+        raise ValueError(f"{path}: no rows")
+    last = rows[-1]
+    if len(last) < 11:
+        raise ValueError(f"{path}: last row has {len(last)} columns, expected at least 11 "
+                         "(step time Lx Ly Lz p_xlo p_xhi p_ylo p_yhi p_zlo p_zhi ...)")
+    try:
+        vals = [float(v) for v in last[:11]]
+    except ValueError as e:
+        raise ValueError(f"{path}: last row is not numeric ({e})") from None
+    return vals
+
+
+def statistics(radii, box_lengths, sample_dir=None, target=P0, tolerance=TOLERANCE) -> dict:
+    """The ``sample`` entry of metrics.json (see the module docstring)."""
+    r = np.asarray(radii, float)
+    L = np.asarray(box_lengths, float)
+    out = {"n_particles": int(r.size),
+           "packing_fraction": float(np.sum(4.0 / 3.0 * np.pi * r ** 3) / np.prod(L)),
+           "box_m": [float(v) for v in L],
+           "source": "particles of the test's first frame over the wall box at its start"}
+    if sample_dir is None:
+        return out
+    sd = Path(sample_dir)
+    out["sample_dir"] = str(sd)
+    servo = sd / "post" / "servo.txt"
+    if servo.is_file():
+        row = _last_servo_row(servo)
+        p = np.array(row[5:11])
+        dev = float(np.max(np.abs(p / target - 1.0)))
+        out.update(wall_pressures_Pa=[float(v) for v in p], mean_pressure_Pa=float(p.mean()),
+                   target_Pa=float(target), max_deviation=dev, tolerance=float(tolerance),
+                   within_tolerance=bool(dev <= tolerance), servo_time_s=float(row[1]),
+                   pressures_from=f"{servo} (last row)")
+    screen = sd / "screen.txt"
+    if screen.is_file():
+        m = re.search(r"^SAMPLE done at step (\d+)", screen.read_text(errors="replace"), re.M)
+        if m:
+            out["steps"] = int(m.group(1))
+    rt = sd / "runtime.txt"
+    if rt.is_file():
+        try:
+            out["creation_wall_clock_s"] = float(rt.read_text().split()[0])
+        except (ValueError, IndexError):
+            pass
+    return out
+
+
+def describe(s: dict) -> str:
+    """One report line."""
+    t = (f"- The sample: {s['n_particles']} spheres, packing fraction {s['packing_fraction']:.4f}")
+    if "wall_pressures_Pa" in s:
+        p = s["wall_pressures_Pa"]
+        t += (f"; wall pressures when accepted {min(p):.4g}–{max(p):.4g} Pa (mean "
+              f"{s['mean_pressure_Pa']:.4g} Pa), at most {100 * s['max_deviation']:.2g} % from "
+              f"{s['target_Pa']:.4g} Pa ({'within' if s['within_tolerance'] else 'outside'} "
+              f"{100 * s['tolerance']:g} %)")
+    if "creation_wall_clock_s" in s:
+        t += f"; made in {s['creation_wall_clock_s']:.0f} s"
+    return t + " (`sample` in metrics.json)."
