@@ -417,6 +417,7 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
     c2 = c * c
     i2R2 = 0.5 / (R * R)
     Gc = math.exp(-c2 * i2R2)
+    c2w = c2 * (1.0 + 1e-9)          # the column ranges below keep a margin over the cutoff
     pref = norm * math.sqrt(0.5 * math.pi) * R
     m = int((2.0 * c) / min(h[0], min(h[1], h[2]))) + 3
     for t in prange(nchunk):
@@ -440,6 +441,8 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
             i0, i1 = _index_range(min(P0, P0 + l0) - c, max(P0, P0 + l0) + c, origin[0], h[0], nx)
             j0, j1 = _index_range(min(P1, P1 + l1) - c, max(P1, P1 + l1) + c, origin[1], h[1], ny)
             k0, k1 = _index_range(min(P2, P2 + l2) - c, max(P2, P2 + l2) + c, origin[2], h[2], nz)
+            if i0 > i1 or j0 > j1 or k0 > k1:
+                continue
             for i in range(i0, i1 + 1):
                 d = origin[0] + (i + 0.5) * h[0] - P0
                 e = d - l0
@@ -455,17 +458,35 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
                 e = d - l2
                 d0z[k - k0] = d; q0z[k - k0] = d * d; q1z[k - k0] = e * e
                 g0z[k - k0] = math.exp(-d * d * i2R2); g1z[k - k0] = math.exp(-e * e * i2R2)
+            lxy = l0 * l0 + l1 * l1
+            zlo = P2 + min(0.0, l2)
+            zhi = P2 + max(0.0, l2)
             for i in range(i0, i1 + 1):
                 ii = i - i0
                 for j in range(j0, j1 + 1):
                     jj = j - j0
                     dlxy = d0x[ii] * l0 + d0y[jj] * l1
+                    # the capsule's z-range over this (x, y) column: ρ is the distance to the
+                    # segment's projection, every point within c has |z − z(s)| < √(c² − ρ²)
+                    tp = dlxy / lxy if lxy > 0.0 else 0.0
+                    tp = min(1.0, max(0.0, tp))
+                    ex_ = d0x[ii] - tp * l0
+                    ey_ = d0y[jj] - tp * l1
+                    r2 = ex_ * ex_ + ey_ * ey_
+                    if r2 >= c2w:
+                        continue
+                    wz = math.sqrt(c2w - r2)
+                    kk0, kk1 = _index_range(zlo - wz, zhi + wz, origin[2], h[2], nz)
+                    if kk0 < k0:
+                        kk0 = k0
+                    if kk1 > k1:
+                        kk1 = k1
                     q0xy = q0x[ii] + q0y[jj]
                     q1xy = q1x[ii] + q1y[jj]
                     g0xy = g0x[ii] * g0y[jj]
                     g1xy = g1x[ii] * g1y[jj]
                     v_ = a_[i, j]
-                    for k in range(k0, k1 + 1):
+                    for k in range(kk0, kk1 + 1):
                         kq = k - k0
                         dd0 = q0xy + q0z[kq]
                         dd1 = q1xy + q1z[kq]
