@@ -76,7 +76,7 @@ bench-e2e: venv
 iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test: deb venv
 	$(PY) -m pipelines.run $(@:-test=) --size $(SIZE) --engine $(ENGINE) --np $(NP) \
 	      --workers $(WORKERS) --runs $(RUNS) --results $(RESULTS) $(if $(SAME_SAMPLE),--same-sample) \
-	      $(if $(filter iso-test,$@),$(if $(filter full,$(SIZE)),$(if $(filter liggghts,$(ENGINE)),--readme README.md)))
+	      $(if $(filter iso-test:full:liggghts,$@:$(SIZE):$(ENGINE)),--readme README.md)
 
 wheel-test: deb venv
 	$(PY) -m pipelines.wheel --size $(SIZE) --np $(NP) --runs $(RUNS) --results $(RESULTS)

@@ -459,6 +459,7 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
                 d0z[k - k0] = d; q0z[k - k0] = d * d; q1z[k - k0] = e * e
                 g0z[k - k0] = math.exp(-d * d * i2R2); g1z[k - k0] = math.exp(-e * e * i2R2)
             lxy = l0 * l0 + l1 * l1
+            ilxy = 1.0 / lxy if lxy > 0.0 else 0.0
             zlo = P2 + min(0.0, l2)
             zhi = P2 + max(0.0, l2)
             for i in range(i0, i1 + 1):
@@ -468,8 +469,7 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
                     dlxy = d0x[ii] * l0 + d0y[jj] * l1
                     # the capsule's z-range over this (x, y) column: ρ is the distance to the
                     # segment's projection, every point within c has |z − z(s)| < √(c² − ρ²)
-                    tp = dlxy / lxy if lxy > 0.0 else 0.0
-                    tp = min(1.0, max(0.0, tp))
+                    tp = min(1.0, max(0.0, dlxy * ilxy))
                     ex_ = d0x[ii] - tp * l0
                     ey_ = d0y[jj] - tp * l1
                     r2 = ex_ * ex_ + ey_ * ey_

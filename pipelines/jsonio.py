@@ -55,6 +55,14 @@ def read_text(p):
         return None
 
 
+def runtime_seconds(runtime_txt):
+    """The seconds of a runner's ``runtime.txt`` text ("878.6 s wall clock, NP=2"), or None."""
+    try:
+        return float(runtime_txt.split()[0])
+    except (AttributeError, ValueError, IndexError):
+        return None
+
+
 def code_version(root=None) -> dict:
     """The commit of the code that ran and whether its tracked files differed from it
     (``{"commit": None}`` outside a git checkout)."""

@@ -152,7 +152,7 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
         unchanged = done.get("sample_stamp") == _stamp(sample_file)
         if done.get("settings") == settings and unchanged and (rundir / "post" / "walls.txt").is_file():
             log.info("simulation: %s is complete (%s), skipping", rundir, marker.name)
-            return done
+            return {**done, "reused": True}
         log.info("simulation: %s has a different or broken run%s, rerunning", rundir,
                  "" if unchanged else " (the sample changed)")
     if shutil.which(os.environ.get(eng.exe_env, eng.exe)) is None:
@@ -612,7 +612,7 @@ def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="resul
     out = analyse_total(resdir, timings)
     log.info("done: %s (%.1f s); report %s", spec.title, timings["total_s"], resdir / "report.md")
     if readme is not None:
-        if sim_info.get("sample_created") and timings["simulation_s"] > 0.5 * sim_info.get("wall_clock_s", 0):
+        if sim_info.get("sample_created") and not sim_info.get("reused"):
             from .readme import ReadmeError, replace_block
 
             try:
@@ -628,7 +628,7 @@ def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="resul
 
 def time_block(data):
     """The README's sentence of run times for a run that made its sample (``metrics.json``)."""
-    from .jsonio import commit_label
+    from .jsonio import commit_label, runtime_seconds
 
     r, m = data["run"], data["metrics"]
     tm, sim, smp = r["timings"], r["simulation"], m.get("sample") or {}
@@ -638,7 +638,7 @@ def time_block(data):
             + (": a shared machine, the times are upper bounds" if max(la) > ncpu + 0.5 else "")
             if la and ncpu else "the machine's load was not recorded")
     made = smp.get("creation_wall_clock_s")
-    test_s = _seconds(sim.get("runtime_txt"))
+    test_s = runtime_seconds(sim.get("runtime_txt"))
     parts = []
     if made is not None:
         parts.append(f"sample creation {made:.0f} s"
@@ -654,12 +654,6 @@ def time_block(data):
             f"({r['engine_label']}, {sim['settings']['np']} ranks; {load}): " + ", ".join(parts)
             + f" (code {commit_label(r['code'])}, run {r['analysed'][:10]}; written by the run).\n")
 
-
-def _seconds(text):
-    try:
-        return float(str(text).split()[0])
-    except (ValueError, IndexError):
-        return None
 
 
 def _load_metrics(resdir):

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .jsonio import read_text, runtime_seconds
+
 P0 = 1000.0            # thesis App. A.2: the random sample is made at 1 kPa
 TOLERANCE = 0.05       # "within 5 % of 1.0 kPa"
 
@@ -67,12 +69,9 @@ def statistics(radii, box_lengths, sample_dir=None, target=P0, tolerance=TOLERAN
         m = re.search(r"^SAMPLE done at step (\d+)", screen.read_text(errors="replace"), re.M)
         if m:
             out["steps"] = int(m.group(1))
-    rt = sd / "runtime.txt"
-    if rt.is_file():
-        try:
-            out["creation_wall_clock_s"] = float(rt.read_text().split()[0])
-        except (ValueError, IndexError):
-            pass
+    secs = runtime_seconds(read_text(sd / "runtime.txt"))
+    if secs is not None:
+        out["creation_wall_clock_s"] = secs
     return out
 
 

@@ -46,6 +46,7 @@ from cg.driver import FrameAnalysis
 
 from . import simparams
 from .jsonio import clean as _clean, code_version, commit_label, read_text as _read, write_json as _write_json
+from .jsonio import runtime_seconds as _seconds
 from .run import PipelineError
 
 log = logging.getLogger("pipelines.wheel")
@@ -185,13 +186,6 @@ def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, for
             "bed_dir": str(beddir)}
     _write_json(marker, info)
     return info
-
-
-def _seconds(runtime_txt):
-    try:
-        return float(runtime_txt.split()[0])
-    except (AttributeError, ValueError, IndexError):
-        return None
 
 
 # ------------------------------------------------------------------------------------------
