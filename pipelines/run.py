@@ -642,7 +642,9 @@ def time_block(data):
     parts = []
     if made is not None:
         parts.append(f"sample creation {made:.0f} s"
-                     + (f" ({smp['steps']} steps; {smp['n_particles']} spheres, packing fraction "
+                     + (f" ({smp['steps']} steps"
+                        + (f" of {smp['time_step_s']:g} s" if smp.get("time_step_s") else "")
+                        + f"; {smp['n_particles']} spheres, packing fraction "
                         f"{smp['packing_fraction']:.4f}, wall pressures {min(smp['wall_pressures_Pa']):.0f}–"
                         f"{max(smp['wall_pressures_Pa']):.0f} Pa when accepted)"
                         if smp.get("steps") and smp.get("wall_pressures_Pa") else ""))

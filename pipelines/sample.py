@@ -12,7 +12,9 @@ metrics.json (``sample``) and report.md instead of only in the run time.
   the columns ``step time Lx Ly Lz p_xlo p_xhi p_ylo p_yhi p_zlo p_zhi ke``), the state in
   which the sample was accepted;
 - the sample's own run time (``runtime.txt``, where the engine's runner wrote one) and its
-  number of steps (the ``SAMPLE done at step N`` line of its ``screen.txt``).
+  number of steps and simulated time (the ``SAMPLE done at step N t T`` line of its
+  ``screen.txt``) and its time step (``SAMPLE time step DT s``, which may differ from the
+  tests' own: they set theirs after reading the sample).
 """
 from __future__ import annotations
 
@@ -66,9 +68,15 @@ def statistics(radii, box_lengths, sample_dir=None, target=P0, tolerance=TOLERAN
                    pressures_from=f"{servo} (last row)")
     screen = sd / "screen.txt"
     if screen.is_file():
-        m = re.search(r"^SAMPLE done at step (\d+)", screen.read_text(errors="replace"), re.M)
+        text = screen.read_text(errors="replace")
+        m = re.search(r"^SAMPLE done at step (\d+)(?: t ([-+.0-9eE]+))?", text, re.M)
         if m:
             out["steps"] = int(m.group(1))
+            if m.group(2):
+                out["simulated_time_s"] = float(m.group(2))
+        m = re.search(r"^SAMPLE time step (\S+) s", text, re.M)
+        if m:
+            out["time_step_s"] = float(m.group(1))
     secs = runtime_seconds(read_text(sd / "runtime.txt"))
     if secs is not None:
         out["creation_wall_clock_s"] = secs
@@ -84,6 +92,10 @@ def describe(s: dict) -> str:
               f"{s['mean_pressure_Pa']:.4g} Pa), at most {100 * s['max_deviation']:.2g} % from "
               f"{s['target_Pa']:.4g} Pa ({'within' if s['within_tolerance'] else 'outside'} "
               f"{100 * s['tolerance']:g} %)")
+    if "steps" in s:
+        t += f"; {s['steps']} steps"
+        if "time_step_s" in s:
+            t += f" of {s['time_step_s']:g} s"
     if "creation_wall_clock_s" in s:
         t += f"; made in {s['creation_wall_clock_s']:.0f} s"
     return t + " (`sample` in metrics.json)."

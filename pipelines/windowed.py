@@ -23,6 +23,11 @@ from .nearwall import wall_bounds
 MODES = ("window", "displacement")
 
 
+def power_density(contact_stress, kinetic_stress, strain_rate):
+    """S = σ : ε̇ with σ = σᶜ + σᵏ, the expression of cg.fields.coarse_grain."""
+    return np.einsum("...ij,...ij->...", contact_stress + kinetic_stress, strain_rate)
+
+
 def _window_mean(t_log, y, t0, t1):
     """Mean of the logged y(t) over [t0, t1] (trapezoid over the log rows)."""
     m = (t_log >= t0 - 1e-12) & (t_log <= t1 + 1e-12)
@@ -90,11 +95,16 @@ def rate_series_modes(read_frames, read_particles, steps, reference, kernel, gri
         rows = ref.rows_at_steps(wl, [fr.step])[0]
         c, L = ref.box_center(wl)[rows], ref.box_lengths(wl)[rows]
         mask = M.central_mask(x, z, c[[0, 2]], L[[0, 2]], frac)
+        # the contact stress does not depend on the velocities: one contact loop per frame,
+        # shared by the modes (S = (σᶜ + σᵏ) : ε̇ as coarse_grain forms it, the same bits)
+        sc = coarse_grain(fr, grid, kernel, fields=["contact_stress"])["contact_stress"]
         for mode in modes:
             out, prof = res[mode]
             nb = [pos[n] for n in neighbours(series, fr.step)] if mode == "displacement" else [None, None]
             fv, (t_minus, t_plus) = averaged(fr, mode, *nb)
-            f = coarse_grain(fv, grid, kernel, reference=reference, fields=["strain_rate", "power_density"])
+            f = coarse_grain(fv, grid, kernel, reference=reference,
+                             fields=["strain_rate", "kinetic_stress"])
+            f["power_density"] = power_density(sc, f["kinetic_stress"], f["strain_rate"])
             out["t"].append(float(fr.time))
             out["t_minus"].append(t_minus)
             out["t_plus"].append(t_plus)

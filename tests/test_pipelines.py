@@ -261,9 +261,12 @@ def test_iso_smoke(work):
     block = readme.read_text().split("<!-- iso-time:start -->\n")[1].split("<!-- iso-time:end -->")[0]
     smp = data["metrics"]["sample"]
     assert block.startswith("`make iso-test` took **") and "old" not in block
-    assert f"sample creation {smp['creation_wall_clock_s']:.0f} s ({smp['steps']} steps; 300 spheres" in block
+    assert (f"sample creation {smp['creation_wall_clock_s']:.0f} s ({smp['steps']} steps of 5e-05 s; "
+            "300 spheres") in block
     assert f"coarse graining of {data['run']['n_frames']} frames" in block
     assert data["run"]["simulation"]["sample_created"] and smp["steps"] == 66000
+    # the quick-test sample keeps the tests' step (size_small.in sets no DT_SAMPLE)
+    assert smp["time_step_s"] == 5e-5 and smp["simulated_time_s"] == pytest.approx(3.3, abs=1e-9)
     m = json.loads((res / "metrics.json").read_text())
     for key in ("rho", "P", "tr_eps", "tr_eps_eulerian", "tr_eps_rate", "S", "u_x", "v_x",
                 "boundary_distance_r", "sigma_xx"):

@@ -53,3 +53,34 @@ def test_gain_schedule_small_sample(tmp_path, extra):
     # the first protocol's sample within 0.01
     assert s["n_particles"] == 300 and s["within_tolerance"], s
     assert abs(s["packing_fraction"] - PHI_OLD) < 0.01, s["packing_fraction"]
+
+
+def test_sample_time_step_leaves_the_tests_step(tmp_path):
+    """A sample made with DT_SAMPLE = 1e-4 s (the full size's, at the quick-test size): the
+    servo log advances by WALLEVERY·1e-4 s, the statistics hold, and a test started from that
+    sample runs at the tests' own dt (inc/materials.in), not at the one in the restart file."""
+    samples = tmp_path / "samples"
+    out = samples / "random_small"
+    vars_ = {**SCHEDULE, "DT_SAMPLE": "1e-4"}
+    r = subprocess.run(["bash", str(RUN_SH), "sample_random", "SIZE=small", f"OUT={out}",
+                        "VARS=" + " ".join(f"-var {k} {v}" for k, v in vars_.items())],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    a = np.loadtxt(out / "sample.dump", skiprows=9)
+    walls = np.loadtxt(out / "sample.walls")
+    s = sample.statistics(a[:, 8], walls[1::2] - walls[0::2], out)
+    assert s["time_step_s"] == 1e-4 and s["within_tolerance"], s
+    assert abs(s["packing_fraction"] - PHI_OLD) < 0.01, s["packing_fraction"]
+    assert s["simulated_time_s"] == pytest.approx(s["steps"] * 1e-4, rel=1e-9)
+    servo = np.loadtxt(out / "post" / "servo.txt")
+    np.testing.assert_allclose(np.diff(servo[:, 1]), 8 * 1e-4, rtol=1e-6)   # WALLEVERY 8
+    iso = tmp_path / "iso"
+    r = subprocess.run(["bash", str(RUN_SH), "iso", "SIZE=small", f"SAMPLES={samples}", f"OUT={iso}",
+                        "VARS=-var THOLD 0.01 -var TPOST 0.0 -var EPS 0.001"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    params = dict(ln.split(None, 1) for ln in (iso / "post" / "sim_params.txt").read_text().splitlines())
+    dt = float(params["dt"])
+    assert dt == 5e-5
+    t = np.loadtxt(iso / "post" / "walls.txt", usecols=0)
+    np.testing.assert_allclose(np.diff(t), 8 * dt, rtol=1e-6)

@@ -23,7 +23,8 @@ def test_packing_fraction_and_pressures_known_answer(tmp_path):
     d = _servo(tmp_path, [[8, 0.0004, 1, 1, 1, 10, 10, 10, 10, 10, 10, 0.1],
                           [16, 0.0008, 1, 1, 1, 1000, 990, 1010, 1049, 970, 1000, 0.0]])
     (d / "runtime.txt").write_text("878.6 s wall clock, NP=2\n")
-    (d / "screen.txt").write_text("SERVO loop 1 step 250\nSAMPLE done at step 135250 t 6.76: p = 1\n")
+    (d / "screen.txt").write_text("SAMPLE time step 1.e-4 s\nSERVO loop 1 step 250\n"
+                                  "SAMPLE done at step 135250 t 6.76: p = 1\n")
     s = sample.statistics(r, L, d)
     vol = 4.0 / 3.0 * math.pi * (0.02 ** 3 + 0.017 ** 3 + 2 * 0.012 ** 3)
     assert s["n_particles"] == 4
@@ -33,9 +34,14 @@ def test_packing_fraction_and_pressures_known_answer(tmp_path):
     assert s["max_deviation"] == pytest.approx(0.049) and s["within_tolerance"]
     assert s["mean_pressure_Pa"] == pytest.approx(1003.1666666666666)
     assert s["servo_time_s"] == 0.0008 and s["creation_wall_clock_s"] == 878.6
-    assert s["steps"] == 135250
+    assert s["steps"] == 135250 and s["simulated_time_s"] == 6.76 and s["time_step_s"] == 1e-4
     line = sample.describe(s)
     assert "4 spheres" in line and "within 5 %" in line and "970–1049 Pa" in line
+    assert "135250 steps of 0.0001 s" in line
+    # a YADE-style line without the time, no time-step line: the steps alone
+    (d / "screen.txt").write_text("SAMPLE done at step 120: p = 1\n")
+    s = sample.statistics(r, L, d)
+    assert s["steps"] == 120 and "simulated_time_s" not in s and "time_step_s" not in s
 
 
 def test_outside_tolerance_and_no_servo_log(tmp_path):

@@ -219,3 +219,41 @@ def test_rate_series_modes_read_each_frame_once():
     plain = windowed.rate_series_modes(read, lambda st: [by_step[s] for s in st], [1], ref,
                                        Gaussian(1.5), grid, log, 0.3, all_steps=[0, 1, 2])
     assert set(plain) == {"displacement"}
+
+
+def test_rate_series_power_density_is_coarse_grains_bit_for_bit():
+    """The series share one contact-stress loop per frame between the modes; S must still be
+    the central-region mean of coarse_grain's own power density of the averaged frame."""
+    import dataclasses
+
+    from cg.velocity import averaged
+    from pipelines import metrics as M
+    from pipelines import references as ref_
+
+    frames, ref, log = _series()
+    rng = np.random.default_rng(7)
+    for k, fr in enumerate(frames):
+        X = fr.positions
+        i = rng.integers(0, len(X), 400)
+        j = (i + rng.choice([1, 12, 144], 400)) % len(X)          # lattice neighbours (mostly)
+        f = rng.normal(0, 1, (400, 3))
+        frames[k] = dataclasses.replace(
+            fr, pair_i=i, pair_j=j, pair_force=f, pair_point=0.5 * (X[i] + X[j]),
+            meta={**fr.meta, "window_velocities": rng.normal(0, 1, X.shape),
+                  "velocity_window_s": 0.25})
+    grid = cg.Grid.slab(np.full(3, 6.0), 0.75, n=16)
+    by_step = {f.step: f for f in frames}
+    read = lambda steps: [by_step[s] for s in steps]                       # noqa: E731
+    res = windowed.rate_series_modes(read, read, [1], ref, Gaussian(1.5), grid, log, 0.3,
+                                     all_steps=[0, 1, 2])
+    x, z = grid.axis(0), grid.axis(2)
+    rows = ref_.rows_at_steps(log, [1])[0]
+    c, L = ref_.box_center(log)[rows], ref_.box_lengths(log)[rows]
+    mask = M.central_mask(x, z, c[[0, 2]], L[[0, 2]], 0.3)
+    for mode, nb in (("window", [None, None]), ("displacement", [frames[0], frames[2]])):
+        fv, _ = averaged(frames[1], mode, *nb)
+        S = cg.coarse_grain(fv, grid, Gaussian(1.5), reference=ref,
+                            fields=["power_density"])["power_density"][:, 1, :]
+        want = float(M.region_mean(np.asarray(S, float), mask))
+        assert want != 0.0
+        assert res[mode][0]["S"][0] == want
