@@ -59,7 +59,7 @@ coverage: deb venv
 	  || { echo "coverage of $$f below 90 %"; exit 1; }; done
 
 bench: venv
-	$(PY) -m cg.bench
+	$(PY) -m cg.bench --readme README.md
 
 # the near-wall tables of README.md: accuracy (deterministic) and cost (this machine, now)
 bench-boundary: venv

@@ -141,17 +141,60 @@ def _chunks(n, nchunk):
     return b[:-1].copy(), b[1:].copy()
 
 
+@njit(cache=True)
+def _chunk_windows(xa, xb, c, o, h, n, starts, ends):
+    """The x-window of each chunk's private grid: the voxel columns its items can reach, with
+    the loops' own index ranges (item s spans min(xa, xb) − c … max(xa, xb) + c).  Returns the
+    first column ``xl[t]`` and the offsets ``xoff`` of the windows laid end to end (a chunk
+    that reaches no voxel has an empty window)."""
+    nchunk = starts.shape[0]
+    xl = np.zeros(nchunk, np.int64)
+    xoff = np.zeros(nchunk + 1, np.int64)
+    for t in range(nchunk):
+        a, b = n, -1
+        for s in range(starts[t], ends[t]):
+            i0, i1 = _index_range(min(xa[s], xb[s]) - c, max(xa[s], xb[s]) + c, o, h, n)
+            if i0 <= i1:
+                a = min(a, i0)
+                b = max(b, i1)
+        if b >= a:
+            xl[t] = a
+            xoff[t + 1] = xoff[t] + b - a + 1
+        else:
+            xoff[t + 1] = xoff[t]
+    return xl, xoff
+
+
+def _windows(xa, xb, kernel, grid, starts, ends):
+    return _chunk_windows(np.ascontiguousarray(xa), np.ascontiguousarray(xb), float(kernel.cutoff),
+                          float(grid.origin[0]), float(grid.spacing[0]), int(grid.shape[0]),
+                          starts, ends)
+
+
+def _gather(acc, xl, xoff, shape):
+    """The chunks' windows added into the whole grid in chunk order: the order of the sum over
+    a stack of whole private grids (a voxel outside a window had 0 there), so the same bits."""
+    if len(xl) == 1 and xl[0] == 0 and xoff[1] == shape[0]:
+        return acc
+    out = np.zeros((*shape, acc.shape[-1]))
+    for t in range(len(xl)):
+        if xoff[t + 1] > xoff[t]:
+            out[xl[t]:xl[t] + xoff[t + 1] - xoff[t]] += acc[xoff[t]:xoff[t + 1]]
+    return out
+
+
 @njit(parallel=True, cache=True, fastmath=_FM)
-def _point_sums(pos, w, ngrad, origin, h, shape, code, R, c, norm, gscale, starts, ends):
+def _point_sums(pos, w, ngrad, origin, h, shape, code, R, c, norm, gscale, starts, ends, xl, xoff):
     nq = w.shape[1]
     nch = nq + 3 * ngrad
     nchunk = starts.shape[0]
     nx, ny, nz = shape[0], shape[1], shape[2]
-    acc = np.zeros((nchunk, nx, ny, nz, nch))
+    acc = np.zeros((xoff[nchunk], ny, nz, nch))       # the chunks' x-windows, end to end
     c2 = c * c
     m = int(2.0 * c / min(h[0], min(h[1], h[2]))) + 3
     for t in prange(nchunk):
-        a = acc[t]
+        a = acc[xoff[t]:xoff[t + 1]]
+        x0 = xl[t]
         dx = np.empty(m)
         dy = np.empty(m)
         dz = np.empty(m)
@@ -195,7 +238,7 @@ def _point_sums(pos, w, ngrad, origin, h, shape, code, R, c, norm, gscale, start
                             g = -phi / (R * R)
                         else:
                             phi, g = _phi_grad(code, r2, norm, R, c)
-                        v = a[i, j, k]
+                        v = a[i - x0, j, k]
                         for q in range(nq):
                             v[q] += w[p, q] * phi
                         if ngrad > 0:
@@ -213,7 +256,8 @@ def _point_sums(pos, w, ngrad, origin, h, shape, code, R, c, norm, gscale, start
 # mom = sq = 0 gives the same bits but was measured slower on the `make bench` lattice
 # (particle loop 0.76 s against 0.42-0.72 s, same machine, interleaved runs).
 @njit(parallel=True, cache=True, fastmath=_FM)
-def _point_sums_ext(pos, w, ngrad, mom, sq, origin, h, shape, code, R, c, norm, gscale, starts, ends):
+def _point_sums_ext(pos, w, ngrad, mom, sq, origin, h, shape, code, R, c, norm, gscale, starts, ends,
+                    xl, xoff):
     """:func:`_point_sums` plus, for the first weight w₀ (the mass), the channels of the
     boundary corrections and standard errors, in the same pass over the particles:
 
@@ -228,11 +272,12 @@ def _point_sums_ext(pos, w, ngrad, mom, sq, origin, h, shape, code, R, c, norm, 
     nch = nm + 10 * sq
     nchunk = starts.shape[0]
     nx, ny, nz = shape[0], shape[1], shape[2]
-    acc = np.zeros((nchunk, nx, ny, nz, nch))
+    acc = np.zeros((xoff[nchunk], ny, nz, nch))       # the chunks' x-windows, end to end
     c2 = c * c
     m = int(2.0 * c / min(h[0], min(h[1], h[2]))) + 3
     for t in prange(nchunk):
-        a = acc[t]
+        a = acc[xoff[t]:xoff[t + 1]]
+        x0 = xl[t]
         dx = np.empty(m)
         dy = np.empty(m)
         dz = np.empty(m)
@@ -276,7 +321,7 @@ def _point_sums_ext(pos, w, ngrad, mom, sq, origin, h, shape, code, R, c, norm, 
                             g = -phi / (R * R)
                         else:
                             phi, g = _phi_grad(code, r2, norm, R, c)
-                        v = a[i, j, k]
+                        v = a[i - x0, j, k]
                         for q in range(nq):
                             v[q] += w[p, q] * phi
                         g *= gscale
@@ -365,15 +410,16 @@ def _segment_weight(code, d0, d1, d2, l0, l1, l2, ll, ln, R, c, norm, glx, glw):
 
 
 @njit(parallel=True, cache=True, fastmath=_FM)
-def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, glx, glw, sq):
+def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, glx, glw, sq, xl, xoff):
     """Σ_c wt_c ψ_c(x) for segments from p0 along l; wt (M, nq) (e.g. the 9 products −f⊗l).
     With ``sq`` two more channels: Σ_c ψ_c and Σ_c ψ_c² (for standard errors)."""
     nq = wt.shape[1]
     nchunk = starts.shape[0]
     nx, ny, nz = shape[0], shape[1], shape[2]
-    acc = np.zeros((nchunk, nx, ny, nz, nq + 2 * sq))
+    acc = np.zeros((xoff[nchunk], ny, nz, nq + 2 * sq))
     for t in prange(nchunk):
-        a = acc[t]
+        a = acc[xoff[t]:xoff[t + 1]]
+        x0 = xl[t]
         for s in range(starts[t], ends[t]):
             P0, P1, P2 = p0[s, 0], p0[s, 1], p0[s, 2]
             l0, l1, l2 = l[s, 0], l[s, 1], l[s, 2]
@@ -391,7 +437,7 @@ def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, g
                         psi = _segment_weight(code, d0, d1, d2, l0, l1, l2, ll, ln, R, c, norm, glx, glw)
                         if psi == 0.0:
                             continue
-                        v = a[i, j, k]
+                        v = a[i - x0, j, k]
                         for q in range(nq):
                             v[q] += wt[s, q] * psi
                         if sq:
@@ -401,7 +447,7 @@ def _segment_sums(p0, l, wt, origin, h, shape, code, R, c, norm, starts, ends, g
 
 
 @njit(parallel=True, cache=True, fastmath=_FM)
-def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, tab, sq):
+def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, tab, sq, xl, xoff):
     """Gaussian ψ in closed form without per-voxel erf.
 
     With a = (lo − s0)k, b = (hi − s0)k (k = |l|/√2R) and G_s = exp(−|x − p0 − s l|²/2R²),
@@ -413,7 +459,7 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
     nq = wt.shape[1]
     nchunk = starts.shape[0]
     nx, ny, nz = shape[0], shape[1], shape[2]
-    acc = np.zeros((nchunk, nx, ny, nz, nq + 2 * sq))
+    acc = np.zeros((xoff[nchunk], ny, nz, nq + 2 * sq))
     c2 = c * c
     i2R2 = 0.5 / (R * R)
     Gc = math.exp(-c2 * i2R2)
@@ -421,7 +467,8 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
     pref = norm * math.sqrt(0.5 * math.pi) * R
     m = int((2.0 * c) / min(h[0], min(h[1], h[2]))) + 3
     for t in prange(nchunk):
-        a_ = acc[t]
+        a_ = acc[xoff[t]:xoff[t + 1]]
+        x0 = xl[t]
         mx = m + int(np.max(np.abs(l[starts[t]:ends[t]]) / h.min())) + 2 if ends[t] > starts[t] else m
         d0x = np.empty(mx); d0y = np.empty(mx); d0z = np.empty(mx)
         q0x = np.empty(mx); q0y = np.empty(mx); q0z = np.empty(mx)
@@ -485,7 +532,7 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
                     q1xy = q1x[ii] + q1y[jj]
                     g0xy = g0x[ii] * g0y[jj]
                     g1xy = g1x[ii] * g1y[jj]
-                    v_ = a_[i, j]
+                    v_ = a_[i - x0, j]
                     for k in range(kk0, kk1 + 1):
                         kq = k - k0
                         dd0 = q0xy + q0z[kq]
@@ -543,7 +590,9 @@ def _order(points, origin, h):
 
 # The work is cut into a fixed number of chunks, each with a private grid, summed in a fixed
 # order: results do not depend on the thread count (a Dask worker with 1 thread gives the same
-# bits as a 2-thread serial run).  Fewer chunks when the private grids would be large.
+# bits as a 2-thread serial run).  Fewer chunks when the private grids would be large.  The
+# items are sorted by voxel (x first), so a chunk's private grid is only the x-window its items
+# reach (_chunk_windows): on the 50³ bench grid ~1.6 grids for the four chunks instead of 4.
 NCHUNK = 4
 CHUNK_BUDGET_BYTES = 1 << 30
 
@@ -567,9 +616,10 @@ def point_sums(pos, w, ngrad, grid, kernel):
     pos = np.ascontiguousarray(pos[order])
     w = np.ascontiguousarray(w[order])
     starts, ends = _chunks(pos.shape[0], _nchunk(pos.shape[0], 8 * grid.n_voxels * (nq + 3 * ngrad)))
+    xl, xoff = _windows(pos[:, 0], pos[:, 0], kernel, grid, starts, ends)
     acc = _point_sums(pos, w, int(ngrad), origin, h, shape, kernel.code, kernel.width,
-                      kernel.cutoff, kernel.norm, kernel.gradient_scale, starts, ends)
-    return acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]
+                      kernel.cutoff, kernel.norm, kernel.gradient_scale, starts, ends, xl, xoff)
+    return _gather(acc, xl, xoff, grid.shape)
 
 
 def point_sums_ext(pos, w, ngrad, grid, kernel, mom=False, sq=False):
@@ -586,10 +636,11 @@ def point_sums_ext(pos, w, ngrad, grid, kernel, mom=False, sq=False):
     pos = np.ascontiguousarray(pos[order])
     w = np.ascontiguousarray(w[order])
     starts, ends = _chunks(pos.shape[0], _nchunk(pos.shape[0], 8 * grid.n_voxels * nch))
+    xl, xoff = _windows(pos[:, 0], pos[:, 0], kernel, grid, starts, ends)
     acc = _point_sums_ext(pos, w, int(ngrad), int(bool(mom)), int(bool(sq)), origin, h, shape,
                           kernel.code, kernel.width, kernel.cutoff, kernel.norm,
-                          kernel.gradient_scale, starts, ends)
-    return acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]
+                          kernel.gradient_scale, starts, ends, xl, xoff)
+    return _gather(acc, xl, xoff, grid.shape)
 
 
 def segment_sums(p0, l, wt, grid, kernel, sq=False):
@@ -623,14 +674,16 @@ def segment_sums(p0, l, wt, grid, kernel, sq=False):
         else:
             out = None
         starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0], 8 * grid.n_voxels * nch))
+        xl, xoff = _windows(p0[:, 0], p0[:, 0] + l[:, 0], kernel, grid, starts, ends)
         acc = _segment_sums_gauss(p0, l, wt, origin, h, shape, kernel.width, kernel.cutoff,
-                                  kernel.norm, starts, ends, erfcx_table(), sq)
+                                  kernel.norm, starts, ends, erfcx_table(), sq, xl, xoff)
     else:
         out = None
         starts, ends = _chunks(p0.shape[0], _nchunk(p0.shape[0], 8 * grid.n_voxels * nch))
+        xl, xoff = _windows(p0[:, 0], p0[:, 0] + l[:, 0], kernel, grid, starts, ends)
         acc = _segment_sums(p0, l, wt, origin, h, shape, kernel.code, kernel.width, kernel.cutoff,
-                            kernel.norm, starts, ends, _GL_X, _GL_W, sq)
-    res = acc.sum(axis=0) if acc.shape[0] > 1 else acc[0]
+                            kernel.norm, starts, ends, _GL_X, _GL_W, sq, xl, xoff)
+    res = _gather(acc, xl, xoff, grid.shape)
     return res if out is None else res + out
 
 

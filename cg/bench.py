@@ -11,9 +11,13 @@ that the grid's outer shell of voxels is within the cutoff of a face.
 from __future__ import annotations
 
 import argparse
+import io
 import json
+import os
 import resource
+import sys
 import time
+from contextlib import redirect_stdout
 
 import numba
 import numpy as np
@@ -63,9 +67,10 @@ def run(repeat=3, shape=50, width=1.0, n=47, boundary="none", stderr=False, a=0.
     t0 = time.perf_counter()
     coarse_grain(frame, grid, kernel, reference=ref, **opts)  # JIT warm-up (or cache load)
     warm = time.perf_counter() - t0
-    best, best_tm = np.inf, None
+    best, best_tm, fields = np.inf, None, None
     for _ in range(repeat):
         tm = {}
+        fields = None          # the peak is one call's: the last result is not kept through it
         t0 = time.perf_counter()
         fields = coarse_grain(frame, grid, kernel, reference=ref, timings=tm, **opts)
         dt = time.perf_counter() - t0
@@ -83,6 +88,23 @@ def run(repeat=3, shape=50, width=1.0, n=47, boundary="none", stderr=False, a=0.
     return res
 
 
+# issue 14's targets for `make bench` (every field, the 50³ grid, 2 cores)
+TARGETS = {"total_s": 0.6, "peak_rss_MB": 400.0}
+
+
+def block(res, text, code="`unknown`") -> str:
+    """The README's ``bench`` block: what ``make bench`` printed (``text``), stamped, and the
+    issue's targets met or missed; ``code`` says which code ran (pipelines.jsonio.commit_label)."""
+    verdict = "; ".join(
+        f"{label} {res[k]:.{nd}f} {unit} against ≤ {TARGETS[k]:g} {unit}: "
+        f"{'met' if res[k] <= TARGETS[k] else 'missed'}"
+        for k, label, unit, nd in (("total_s", "best total", "s", 3),
+                                   ("peak_rss_MB", "peak memory", "MB", 0)))
+    load = os.getloadavg()[0]
+    return (f"Written by `make bench` (code {code}, {time.strftime('%Y-%m-%d')}, {os.cpu_count()} "
+            f"CPUs, load average {load:.2f} at the end): {verdict}.\n\n```\n{text.rstrip()}\n```\n")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeat", type=int, default=3)
@@ -91,8 +113,46 @@ def main(argv=None):
     ap.add_argument("--boundary", default="none", choices=("none", "renormalise", "linear"),
                     help="near-wall correction (domain: the lattice's cells)")
     ap.add_argument("--stderr", action="store_true", help="also the <field>_stderr arrays")
+    ap.add_argument("--n", type=int, default=47, help="lattice of n^3 spheres (47: the bench case)")
+    ap.add_argument("--shape", type=int, default=50, help="grid edge in voxels (50: the bench case)")
+    ap.add_argument("--readme", help="also write what it prints into this README's bench block "
+                                     "(run from the repository: uses pipelines.readme)")
     a = ap.parse_args(argv)
-    res = run(a.repeat, boundary=a.boundary, stderr=a.stderr)
+    if a.readme:                      # a README without the block fails before the bench runs
+        try:
+            from pipelines.jsonio import code_version, commit_label
+            from pipelines.readme import ReadmeError, check, replace_block
+        except ImportError:
+            print("bench: --readme needs the repository's pipelines package (run from the "
+                  "repository root)", file=sys.stderr)
+            return 2
+        try:
+            check(a.readme, "bench")
+        except ReadmeError as e:
+            print(f"bench: {e}", file=sys.stderr)
+            return 2
+        code = commit_label(code_version())
+    buf, out = io.StringIO(), sys.stdout
+
+    class Tee(io.TextIOBase):             # print as it runs, and keep the text for the block
+        def write(self, t):
+            out.write(t)
+            return buf.write(t)
+
+    with redirect_stdout(Tee()):
+        res = _report(a)
+    if a.readme:
+        try:
+            path = replace_block(a.readme, "bench", block(res, buf.getvalue(), code))
+        except ReadmeError as e:
+            print(f"bench: {e}", file=sys.stderr)
+            return 2
+        print(f"bench: wrote the bench block of {path}")
+    return 0
+
+
+def _report(a):
+    res = run(a.repeat, shape=a.shape, n=a.n, boundary=a.boundary, stderr=a.stderr)
     print(f"synthetic lattice: {res['particles']} particles, {res['contacts']} contacts, "
           f"grid {res['grid']}, {res['threads']} threads, boundary {res['boundary']}, "
           f"stderr {'on' if res['stderr'] else 'off'}, {res['fields']} arrays")
@@ -115,7 +175,8 @@ def main(argv=None):
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=2)
+    return res
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

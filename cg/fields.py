@@ -265,6 +265,43 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
     V = frame.velocities
     out = FieldSet(grid, meta)
 
+    # ---- contact loop: pair branches and wall segments in one pass -------------------
+    # (before the particle loop: its transient arrays then meet only the frame in memory,
+    # not the particle sums and the fields derived from them)
+    fabric_sums = None
+    if need_fabric:
+        t0 = _time.perf_counter()
+        fabric_sums = _fabric_sums(frame, grid, ck, averaged, span if averaged else None)
+        tm["fabric"] = _time.perf_counter() - t0
+    if need_contacts or need_walls:
+        t0 = _time.perf_counter()
+        p0, lp, fp = frame.contact_segments()
+        wp, wf = frame.wall_point, frame.wall_force
+        if averaged:
+            sel = _in_extent(p0 + 0.5 * lp, averaged, span)
+            p0, lp, fp = p0[sel], lp[sel], fp[sel]
+            wsel = _in_extent(wp, averaged, span)
+            wp, wf = _project(wp[wsel], averaged, grid), wf[wsel]
+        if need_contacts:
+            wt = -np.einsum("ni,nj->nij", fp, lp).reshape(-1, 9)
+            if averaged:      # the weights keep the whole branch; the kernel sees its kept part
+                p0, lp = _project(p0, averaged, grid), _project(lp, averaged, None)
+            if need_cse:
+                cs = _core.segment_sums(p0, lp, np.concatenate([wt, wt * wt], axis=1), grid, ck,
+                                        sq=True)
+                sc = np.ascontiguousarray(cs[..., :9]).reshape(*grid.shape, 3, 3)
+                cse = (cs[..., 9:18], cs[..., 18], cs[..., 19])
+            else:
+                sc = _core.segment_sums(p0, lp, wt, grid, ck).reshape(*grid.shape, 3, 3)
+            if "contact_stress" in want_set:
+                out["contact_stress"] = sc
+        tm["contacts"] = _time.perf_counter() - t0
+        if need_walls:
+            t0 = _time.perf_counter()
+            out["boundary_force"] = _core.point_sums(wp, wf, 0, grid, ck)
+            tm["boundary"] = _time.perf_counter() - t0
+        p0 = lp = fp = wp = wf = wt = None      # not kept through the particle loop
+
     # ---- particle loop: weights needing gradients first --------------------------
     cols, names = [], []
     if need_rho or need_p or need_u:
@@ -368,40 +405,6 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
             # the fluctuation sum is zero where the field is empty, not undefined
             kin = np.where(empty[..., None, None], 0.0, kin)
     tm["derived"] = _time.perf_counter() - t0
-
-    # ---- contact loop: pair branches and wall segments in one pass -------------------
-    fabric_sums = None
-    if need_fabric:
-        t0 = _time.perf_counter()
-        fabric_sums = _fabric_sums(frame, grid, ck, averaged, span if averaged else None)
-        tm["fabric"] = _time.perf_counter() - t0
-    if need_contacts or need_walls:
-        t0 = _time.perf_counter()
-        p0, lp, fp = frame.contact_segments()
-        wp, wf = frame.wall_point, frame.wall_force
-        if averaged:
-            sel = _in_extent(p0 + 0.5 * lp, averaged, span)
-            p0, lp, fp = p0[sel], lp[sel], fp[sel]
-            wsel = _in_extent(wp, averaged, span)
-            wp, wf = _project(wp[wsel], averaged, grid), wf[wsel]
-        if need_contacts:
-            wt = -np.einsum("ni,nj->nij", fp, lp).reshape(-1, 9)
-            if averaged:      # the weights keep the whole branch; the kernel sees its kept part
-                p0, lp = _project(p0, averaged, grid), _project(lp, averaged, None)
-            if need_cse:
-                cs = _core.segment_sums(p0, lp, np.concatenate([wt, wt * wt], axis=1), grid, ck,
-                                        sq=True)
-                sc = np.ascontiguousarray(cs[..., :9]).reshape(*grid.shape, 3, 3)
-                cse = (cs[..., 9:18], cs[..., 18], cs[..., 19])
-            else:
-                sc = _core.segment_sums(p0, lp, wt, grid, ck).reshape(*grid.shape, 3, 3)
-            if "contact_stress" in want_set:
-                out["contact_stress"] = sc
-        tm["contacts"] = _time.perf_counter() - t0
-        if need_walls:
-            t0 = _time.perf_counter()
-            out["boundary_force"] = _core.point_sums(wp, wf, 0, grid, ck)
-            tm["boundary"] = _time.perf_counter() - t0
 
     t0 = _time.perf_counter()
     if need_kin and "kinetic_stress" in want_set:

@@ -45,3 +45,28 @@ def test_readme_block_holds_the_run_figures(tmp_path, capsys):
     readme.write_text("no markers\n")
     assert bench_e2e.main(["--repeat", "1", "--shape", "6", "--n", "6", "--readme", str(readme)]) == 2
     assert "needs exactly one '<!-- bench-e2e:start -->'" in capsys.readouterr().err
+
+
+def test_bench_readme_block(tmp_path, capsys):
+    """make bench writes what it printed into the README's bench block, stamped, with the
+    issue's targets (total ≤ 0.6 s, peak ≤ 400 MB) met or missed; no block: one error line."""
+    from cg import bench
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n<!-- bench:start -->\nold\n<!-- bench:end -->\ntail\n")
+    assert bench.main(["--repeat", "1", "--n", "6", "--shape", "6", "--no-scaling",
+                       "--readme", str(readme)]) == 0
+    printed = capsys.readouterr().out
+    text = readme.read_text()
+    body = text.split("<!-- bench:start -->\n")[1].split("<!-- bench:end -->")[0]
+    assert "old" not in body and text.endswith("<!-- bench:end -->\ntail\n")
+    assert body.startswith("Written by `make bench` (code `")
+    # the block holds the printed figures, and the verdicts follow from them
+    tot = float(printed.split("total (best of 1): ")[1].split(" s")[0])
+    peak = float(printed.split("peak memory (max RSS): ")[1].split(" MB")[0])
+    assert f"total (best of 1): {tot:.3f} s" in body and f"peak memory (max RSS): {peak:.0f} MB" in body
+    assert f"best total {tot:.3f} s against ≤ 0.6 s: {'met' if tot <= 0.6 else 'missed'}" in body
+    assert f"peak memory {peak:.0f} MB against ≤ 400 MB: {'met' if peak <= 400 else 'missed'}" in body
+    readme.write_text("# no block\n")
+    assert bench.main(["--repeat", "1", "--n", "6", "--shape", "6", "--no-scaling",
+                       "--readme", str(readme)]) == 2
+    assert "bench" in capsys.readouterr().err

@@ -67,3 +67,29 @@ def test_results_do_not_depend_on_thread_count():
         numba.set_num_threads(n0)
     for name in a:
         assert np.array_equal(a[name], b[name], equal_nan=True), name
+
+
+def test_chunk_windows_cover_each_item_and_are_narrow():
+    """Each chunk's private grid is the x-window its items reach: it holds every item's index
+    range, and on a sorted 3-D lattice the four windows together are far less than four grids
+    (the point of the windows: memory)."""
+    rng = np.random.default_rng(5)
+    X = rng.uniform(-0.3, 2.3, (4000, 3))
+    g = cg.Grid([0.0, 0.0, 0.0], 0.05, (40, 40, 40))
+    k = Gaussian(0.1)
+    X = X[_core._order(X, np.asarray(g.origin, float), np.asarray(g.spacing, float))]
+    starts, ends = _core._chunks(len(X), 4)
+    xl, xoff = _core._windows(X[:, 0], X[:, 0], k, g, starts, ends)
+    for t in range(4):
+        for s in range(starts[t], ends[t]):
+            i0 = int(np.ceil((X[s, 0] - k.cutoff) / 0.05 - 0.5))
+            i1 = int(np.floor((X[s, 0] + k.cutoff) / 0.05 - 0.5))
+            i0, i1 = max(i0, 0), min(i1, 39)
+            if i0 <= i1:
+                assert xl[t] <= i0 and i1 < xl[t] + xoff[t + 1] - xoff[t]
+    assert xoff[-1] < 2 * 40
+    # items that reach no voxel leave an empty window
+    far = np.full((10, 3), 50.0)
+    xl, xoff = _core._windows(far[:, 0], far[:, 0], k, g, *_core._chunks(10, 2))
+    assert xoff.tolist() == [0, 0, 0]
+    assert np.array_equal(_core.point_sums(far, np.ones((10, 1)), 0, g, k), np.zeros((40, 40, 40, 1)))
