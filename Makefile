@@ -66,7 +66,7 @@ bench-boundary: venv
 	$(PY) -m cg.validation --cost --readme README.md
 
 bench-scale: venv
-	$(PY) -m cg.bench_scale
+	$(PY) -m cg.bench_scale --readme README.md
 
 # issue 14: cg fields end to end on the bench lattice as LIGGGHTS text dumps (start-up, read, loops, write)
 bench-e2e: venv

@@ -11,17 +11,16 @@ that the grid's outer shell of voxels is within the cutoff of a face.
 from __future__ import annotations
 
 import argparse
-import io
 import json
-import os
 import resource
 import sys
 import time
-from contextlib import redirect_stdout
 
 import numba
 import numpy as np
 
+from . import bench_readme
+from .bench_readme import stamp
 from .fields import coarse_grain
 from .frame import Frame
 from .grid import Grid
@@ -100,9 +99,7 @@ def block(res, text, code="`unknown`") -> str:
         f"{'met' if res[k] <= TARGETS[k] else 'missed'}"
         for k, label, unit, nd in (("total_s", "best total", "s", 3),
                                    ("peak_rss_MB", "peak memory", "MB", 0)))
-    load = os.getloadavg()[0]
-    return (f"Written by `make bench` (code {code}, {time.strftime('%Y-%m-%d')}, {os.cpu_count()} "
-            f"CPUs, load average {load:.2f} at the end): {verdict}.\n\n```\n{text.rstrip()}\n```\n")
+    return f"{stamp('bench', code)}: {verdict}.\n\n```\n{text.rstrip()}\n```\n"
 
 
 def main(argv=None):
@@ -118,36 +115,13 @@ def main(argv=None):
     ap.add_argument("--readme", help="also write what it prints into this README's bench block "
                                      "(run from the repository: uses pipelines.readme)")
     a = ap.parse_args(argv)
-    if a.readme:                      # a README without the block fails before the bench runs
-        try:
-            from pipelines.jsonio import code_version, commit_label
-            from pipelines.readme import ReadmeError, check, replace_block
-        except ImportError:
-            print("bench: --readme needs the repository's pipelines package (run from the "
-                  "repository root)", file=sys.stderr)
-            return 2
-        try:
-            check(a.readme, "bench")
-        except ReadmeError as e:
-            print(f"bench: {e}", file=sys.stderr)
-            return 2
-        code = commit_label(code_version())
-    buf, out = io.StringIO(), sys.stdout
-
-    class Tee(io.TextIOBase):             # print as it runs, and keep the text for the block
-        def write(self, t):
-            out.write(t)
-            return buf.write(t)
-
-    with redirect_stdout(Tee()):
+    code = None
+    if a.readme and (code := bench_readme.prepare(a.readme, "bench", "bench")) is None:
+        return 2                      # a README without the block fails before the bench runs
+    with bench_readme.tee() as buf:
         res = _report(a)
     if a.readme:
-        try:
-            path = replace_block(a.readme, "bench", block(res, buf.getvalue(), code))
-        except ReadmeError as e:
-            print(f"bench: {e}", file=sys.stderr)
-            return 2
-        print(f"bench: wrote the bench block of {path}")
+        return bench_readme.write(a.readme, "bench", block(res, buf.getvalue(), code), "bench")
     return 0
 
 

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import bench_readme
+
 FIELDS = "density,velocity,volume_fraction,contact_stress,kinetic_stress"
 TARGETS = {"end_to_end": 0.6, "read": 0.2, "startup": 0.3, "compute": 0.3}
 
@@ -121,8 +123,7 @@ def block(r, code="`unknown`") -> str:
     """The README's ``bench-e2e`` block: the figures of one run, against the targets; ``code``
     says which code ran (pipelines.jsonio.commit_label)."""
     mb = sum(r["dump_bytes"].values()) / 2 ** 20
-    lines = [f"Written by `make bench-e2e` (code {code}, {time.strftime('%Y-%m-%d')}, "
-             f"{r['cpus']} CPUs, load average {r['load']:.2f} at the end): {r['particles']} "
+    lines = [f"{bench_readme.stamp('bench-e2e', code)}: {r['particles']} "
              f"particles, {r['contacts']} contacts, {mb:.0f} MB of text dumps, "
              f"{'×'.join(map(str, r['grid']))} grid, best of {len(r['all']['end_to_end'])}.",
              "", "| stage | best (s) | all runs (s) | target (s) |", "|---|---|---|---|"]
@@ -142,20 +143,9 @@ def main(argv=None):
     ap.add_argument("--readme", help="also write the figures into this README's bench-e2e block "
                                      "(run from the repository: uses pipelines.readme)")
     a = ap.parse_args(argv)
-    if a.readme:                      # a README without the block fails before the bench runs
-        try:
-            from pipelines.jsonio import code_version, commit_label
-            from pipelines.readme import ReadmeError, check, replace_block
-        except ImportError:
-            print("bench-e2e: --readme needs the repository's pipelines package (run from the "
-                  "repository root)", file=sys.stderr)
-            return 2
-        try:
-            check(a.readme, "bench-e2e")
-        except ReadmeError as e:
-            print(f"bench-e2e: {e}", file=sys.stderr)
-            return 2
-        code = commit_label(code_version())
+    code = None
+    if a.readme and (code := bench_readme.prepare(a.readme, "bench-e2e", "bench-e2e")) is None:
+        return 2                      # a README without the block fails before the bench runs
     r = run(repeat=a.repeat, shape=a.shape, n=a.n)
     mb = sum(r["dump_bytes"].values()) / 2 ** 20
     print(f"bench-e2e: {r['particles']} particles, {r['contacts']} contacts ({mb:.0f} MB of text "
@@ -167,11 +157,7 @@ def main(argv=None):
         mark = "" if tgt is None else f"   target <= {tgt:g} s: {'met' if v <= tgt else 'MISSED'}"
         print(f"  {k:<11s} {v:7.3f} s   (all: {', '.join(f'{x:.3f}' for x in r['all'][k])}){mark}")
     if a.readme:
-        try:
-            print(f"bench-e2e: wrote the bench-e2e block of {replace_block(a.readme, 'bench-e2e', block(r, code))}")
-        except ReadmeError as e:
-            print(f"bench-e2e: {e}", file=sys.stderr)
-            return 2
+        return bench_readme.write(a.readme, "bench-e2e", block(r, code), "bench-e2e")
     return 0
 
 

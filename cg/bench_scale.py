@@ -19,6 +19,8 @@ import time
 
 import numpy as np
 
+from . import bench_readme
+
 
 def write_series(folder, n=16, frames=50, seed=0):
     """A synthetic series in LIGGGHTS dump format: lattice breathing in time, with contacts."""
@@ -93,10 +95,25 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--sizes", default="47,94,141", help="lattice edges (47 = make bench)")
     ap.add_argument("--json", help="write the figures here too")
+    ap.add_argument("--readme", help="also write what it prints into this README's bench-scale "
+                                     "block (run from the repository: uses pipelines.readme)")
     a = ap.parse_args(argv)
     if a.one:
         print("RESULT " + json.dumps(one_frame(a.one[0], a.one[1], a.one[2] or None)))
-        return
+        return 0
+    code = None
+    if a.readme and (code := bench_readme.prepare(a.readme, "bench-scale", "bench-scale")) is None:
+        return 2                      # a README without the block fails before the bench runs
+    with bench_readme.tee() as buf:
+        _report(a)
+    if a.readme:
+        block = (f"{bench_readme.stamp('bench-scale', code)}:\n\n```\n"
+                 f"{buf.getvalue().rstrip()}\n```\n")
+        return bench_readme.write(a.readme, "bench-scale", block, "bench-scale")
+    return 0
+
+
+def _report(a):
     res = {"series": {}, "frames": []}
     with tempfile.TemporaryDirectory() as tmp:
         steps = write_series(f"{tmp}/dumps", frames=a.frames)
@@ -125,7 +142,8 @@ def main(argv=None):
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=2)
+    return res
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -70,3 +70,19 @@ def test_bench_readme_block(tmp_path, capsys):
     assert bench.main(["--repeat", "1", "--n", "6", "--shape", "6", "--no-scaling",
                        "--readme", str(readme)]) == 2
     assert "bench" in capsys.readouterr().err
+
+
+def test_bench_scale_readme_block(tmp_path, capsys):
+    """make bench-scale writes what it printed into the README's bench-scale block."""
+    from cg import bench_scale
+    readme = tmp_path / "README.md"
+    readme.write_text("<!-- bench-scale:start -->\nold\n<!-- bench-scale:end -->\n")
+    assert bench_scale.main(["--frames", "3", "--sizes", "6,8", "--readme", str(readme)]) == 0
+    printed = capsys.readouterr().out
+    body = readme.read_text().split("<!-- bench-scale:start -->\n")[1]
+    assert body.startswith("Written by `make bench-scale` (code `") and "old" not in body
+    lines = [ln for ln in printed.splitlines() if ln.startswith(("3-frame series", "frame n ="))]
+    assert len(lines) == 4 and all(ln in body for ln in lines)
+    readme.write_text("# none\n")
+    assert bench_scale.main(["--frames", "3", "--sizes", "6", "--readme", str(readme)]) == 2
+    assert "bench-scale: " in capsys.readouterr().err
