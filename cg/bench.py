@@ -20,7 +20,6 @@ import numba
 import numpy as np
 
 from . import bench_readme
-from .bench_readme import stamp
 from .fields import coarse_grain
 from .frame import Frame
 from .grid import Grid
@@ -66,7 +65,7 @@ def run(repeat=3, shape=50, width=1.0, n=47, boundary="none", stderr=False, a=0.
     t0 = time.perf_counter()
     coarse_grain(frame, grid, kernel, reference=ref, **opts)  # JIT warm-up (or cache load)
     warm = time.perf_counter() - t0
-    best, best_tm, fields = np.inf, None, None
+    best, best_tm = np.inf, None
     for _ in range(repeat):
         tm = {}
         fields = None          # the peak is one call's: the last result is not kept through it
@@ -99,7 +98,7 @@ def block(res, text, code="`unknown`") -> str:
         f"{'met' if res[k] <= TARGETS[k] else 'missed'}"
         for k, label, unit, nd in (("total_s", "best total", "s", 3),
                                    ("peak_rss_MB", "peak memory", "MB", 0)))
-    return f"{stamp('bench', code)}: {verdict}.\n\n```\n{text.rstrip()}\n```\n"
+    return f"{bench_readme.stamp('bench', code)}: {verdict}.\n\n```\n{text.rstrip()}\n```\n"
 
 
 def main(argv=None):

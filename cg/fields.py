@@ -107,6 +107,11 @@ def _sym(t):
     return 0.5 * (t + np.swapaxes(t, -1, -2))
 
 
+def power_density(stress, strain_rate):
+    """S = σ : ε̇ voxel by voxel (the ``power_density`` field; σ = σᶜ + σᵏ)."""
+    return np.einsum("...ij,...ij->...", stress, strain_rate)
+
+
 def _ratio_grad(grad_q, q, rho, grad_rho):
     """∇(q/ρ) = ∇q/ρ − q ⊗ ∇ρ / ρ² (vector q: [..., α, β] = ∂_β (q_α/ρ))."""
     r = rho[..., None, None]
@@ -416,7 +421,7 @@ def coarse_grain(frame: Frame, grid: Grid, kernel: Kernel | float | None = None,
         if "pressure" in want_set:
             out["pressure"] = -np.trace(sigma, axis1=-2, axis2=-1) / 3.0
         if "power_density" in want_set:
-            out["power_density"] = np.einsum("...ij,...ij->...", sigma, rate)
+            out["power_density"] = power_density(sigma, rate)
     tm["derived"] += _time.perf_counter() - t0
     if xwant:
         t0 = _time.perf_counter()
@@ -511,7 +516,7 @@ def _apply_averaged_fit(out, extra, afit, want_set, se, M):
             extra[sfield + "_stderr"] = np.sqrt(0.25 * (var + np.swapaxes(var, -1, -2))
                                                 + 0.5 * np.eye(3) * var)
         if col == "mV" and "power_density" in want_set and "stress" in out:
-            out["power_density"] = np.einsum("...ij,...ij->...", out["stress"], _sym(G))
+            out["power_density"] = power_density(out["stress"], _sym(G))
 
 
 def _finish(fs, description):
@@ -735,7 +740,7 @@ def _fits_and_errors(out, want_set, se, sums, grad_m, grad, val, kernel, fit_u, 
         sigma = sums["sc"] + sums["kin"]
         if M is not None:
             sigma = sigma / M[..., None, None]
-        out["power_density"] = np.einsum("...ij,...ij->...", sigma, rate)
+        out["power_density"] = power_density(sigma, rate)
     if sums["cse"] is not None and (se & {"stress_stderr", "contact_stress_stderr"}):
         sq_s, Psi, Psi2 = sums["cse"]
         sse = _core.contact_stderr(sums["sc"].reshape(*Psi.shape, 9), sq_s, Psi, Psi2)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cg.fields import coarse_grain
+from cg.fields import coarse_grain, power_density
 from cg.grid import Grid
 from cg.velocity import averaged, has_window, neighbours
 
@@ -21,11 +21,6 @@ from . import references as ref
 from .nearwall import wall_bounds
 
 MODES = ("window", "displacement")
-
-
-def power_density(contact_stress, kinetic_stress, strain_rate):
-    """S = σ : ε̇ with σ = σᶜ + σᵏ, the expression of cg.fields.coarse_grain."""
-    return np.einsum("...ij,...ij->...", contact_stress + kinetic_stress, strain_rate)
 
 
 def _window_mean(t_log, y, t0, t1):
@@ -104,7 +99,7 @@ def rate_series_modes(read_frames, read_particles, steps, reference, kernel, gri
             fv, (t_minus, t_plus) = averaged(fr, mode, *nb)
             f = coarse_grain(fv, grid, kernel, reference=reference,
                              fields=["strain_rate", "kinetic_stress"])
-            f["power_density"] = power_density(sc, f["kinetic_stress"], f["strain_rate"])
+            f["power_density"] = power_density(sc + f["kinetic_stress"], f["strain_rate"])
             out["t"].append(float(fr.time))
             out["t_minus"].append(t_minus)
             out["t_plus"].append(t_plus)
