@@ -64,10 +64,9 @@ def _erfcx(x, tab):
     if i >= tab.shape[0]:
         return math.erfc(x) * math.exp(x * x)
     t = 2.0 * (u - i) - 1.0
-    c = tab[i]
-    v = c[8]
+    v = tab[i, 8]
     for d in range(7, -1, -1):
-        v = v * t + c[d]
+        v = v * t + tab[i, d]
     return v
 
 
@@ -532,7 +531,6 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
                     q1xy = q1x[ii] + q1y[jj]
                     g0xy = g0x[ii] * g0y[jj]
                     g1xy = g1x[ii] * g1y[jj]
-                    v_ = a_[i - x0, j]
                     for k in range(kk0, kk1 + 1):
                         kq = k - k0
                         dd0 = q0xy + q0z[kq]
@@ -566,12 +564,12 @@ def _segment_sums_gauss(p0, l, wt, origin, h, shape, R, c, norm, starts, ends, t
                                 continue
                         psi = scale * _gauss_span((lo - s0) * kk, (hi - s0) * kk, Glo, Ghi,
                                                   h2 * i2R2, tab)
-                        v = v_[k]
+                        ix = i - x0
                         for q in range(nq):
-                            v[q] += wt[s, q] * psi
+                            a_[ix, j, k, q] += wt[s, q] * psi
                         if sq:
-                            v[nq] += psi
-                            v[nq + 1] += psi * psi
+                            a_[ix, j, k, nq] += psi
+                            a_[ix, j, k, nq + 1] += psi * psi
     return acc
 
 
