@@ -58,6 +58,8 @@ class Series:
     slices: dict = field(default_factory=dict)   # frame position -> {field: (nx, nz, ...)}
     x: np.ndarray = None
     z: np.ndarray = None
+    # step -> the central layer (nx, nz, 3, 3) of the series' contact stress, where written
+    contact_stress: dict = field(default_factory=dict)
 
 
 def _slice(fields, name, j):
@@ -84,7 +86,7 @@ def load_series(writer, ctx: Context, select_times=()):
     x, z = grid.axis(0), grid.axis(2)
     wl = ctx.wall_log
     avg = {k: [] for k in ("rho", "P", "sigma", "eps", "eps_rate", "S", "u", "v", "_Pz")}
-    steps, slices = [], {}
+    steps, slices, sc = [], {}, {}
     for pos, (k, t) in enumerate(frames):
         g, f, meta = read_vti(writer.path(k, "vti"))
         if "step" not in meta and not ctx.dt:
@@ -106,8 +108,10 @@ def load_series(writer, ctx: Context, select_times=()):
         avg["_Pz"].append(band_profile(_slice(f, "pressure", j), 2, c, L, x=x, z=z))
         if pos in keep:
             slices[pos] = {n: _slice(f, n, j) for n in SLICE_FIELDS if n in f}
+        if "contact_stress" in f:
+            sc[steps[-1]] = _slice(f, "contact_stress", j)
     return Series(idx, times, np.array(steps), {k: np.array(v) for k, v in avg.items()},
-                  slices, x, z)
+                  slices, x, z, sc)
 
 
 def nearest(series: Series, t):
@@ -520,11 +524,16 @@ def _iso_windowed(ctx, s, m, prof, k_v, margin, t_from):
     t = s.time
     use = M.window(t, t_from, ph["t_first_stop"], include_to=False)
     use[k_v] = True
-    res = windowed.rate_series_modes(ctx.read_frames_contacts, ctx.read_frames,
-                                     [int(v) for v in s.step[use]], ctx.reference, ctx.kernel,
+    steps = [int(v) for v in s.step[use]]
+    # the series' own contact stress where it was written (the same loop on the same frames:
+    # the same bits), so the frames are read without their contacts
+    have = all(st in s.contact_stress for st in steps)
+    res = windowed.rate_series_modes(ctx.read_frames if have else ctx.read_frames_contacts,
+                                     ctx.read_frames, steps, ctx.reference, ctx.kernel,
                                      ctx.grid, ctx.wall_log, REGION_FRAC,
                                      profile_steps=[int(s.step[k_v])],
-                                     all_steps=list(map(int, s.step)))
+                                     all_steps=list(map(int, s.step)),
+                                     contact_stress=s.contact_stress.get if have else None)
     for mode, (rs, vprof) in res.items():
         _iso_rates(ctx, s, m, prof, k_v, margin, t_from, ph, mode, rs, vprof)
 

@@ -65,10 +65,15 @@ def rate_series(read_frames, read_particles, steps, reference, kernel, grid, wl,
 
 
 def rate_series_modes(read_frames, read_particles, steps, reference, kernel, grid, wl, frac,
-                      profile_steps=(), all_steps=None, velocities=MODES, strict=False):
+                      profile_steps=(), all_steps=None, velocities=MODES, strict=False,
+                      contact_stress=None):
     """:func:`rate_series` for several velocity modes in one pass over the frames (each frame
     with contacts is read once): {mode: (series, profiles)}.  Without ``strict`` a
-    ``"window"`` mode is left out when the frames carry no window velocities (older dumps)."""
+    ``"window"`` mode is left out when the frames carry no window velocities (older dumps).
+
+    ``contact_stress(step)``: the frame's contact stress on the grid's central layer j = ny // 2,
+    (nx, nz, 3, 3), e.g. from the CG series written with it; then ``read_frames`` need not
+    carry contacts.  Without it the contact loop runs here, on the frames' contacts."""
     velocities = tuple(velocities)
     bad = [v for v in velocities if v not in MODES]
     if bad or not velocities:
@@ -92,20 +97,27 @@ def rate_series_modes(read_frames, read_particles, steps, reference, kernel, gri
         mask = M.central_mask(x, z, c[[0, 2]], L[[0, 2]], frac)
         # the contact stress does not depend on the velocities: one contact loop per frame,
         # shared by the modes (S = (σᶜ + σᵏ) : ε̇ as coarse_grain forms it, the same bits)
-        sc = coarse_grain(fr, grid, kernel, fields=["contact_stress"])["contact_stress"]
+        if contact_stress is None:
+            sc = coarse_grain(fr, grid, kernel, fields=["contact_stress"])["contact_stress"][:, j]
+        else:
+            sc = contact_stress(int(fr.step))
+            if sc is None or np.shape(sc) != (grid.shape[0], grid.shape[2], 3, 3):
+                raise ValueError(f"step {fr.step}: no contact stress of shape "
+                                 f"{(grid.shape[0], grid.shape[2], 3, 3)} for the windowed rates")
         for mode in modes:
             out, prof = res[mode]
             nb = [pos[n] for n in neighbours(series, fr.step)] if mode == "displacement" else [None, None]
             fv, (t_minus, t_plus) = averaged(fr, mode, *nb)
             f = coarse_grain(fv, grid, kernel, reference=reference,
                              fields=["strain_rate", "kinetic_stress"])
-            f["power_density"] = power_density(sc + f["kinetic_stress"], f["strain_rate"])
+            # the central layer only (power_density is voxel by voxel: the same bits)
+            er = np.asarray(f["strain_rate"][:, j], float)
+            S = power_density(sc + f["kinetic_stress"][:, j], er)
             out["t"].append(float(fr.time))
             out["t_minus"].append(t_minus)
             out["t_plus"].append(t_plus)
-            out["tr_eps_rate"].append(float(np.trace(M.region_mean(
-                np.asarray(f["strain_rate"][:, j, :], float), mask))))
-            out["S"].append(float(M.region_mean(np.asarray(f["power_density"][:, j, :], float), mask)))
+            out["tr_eps_rate"].append(float(np.trace(M.region_mean(er, mask))))
+            out["S"].append(float(M.region_mean(np.asarray(S, float), mask)))
             if int(fr.step) in pset:
                 g = Grid.averaged(wall_bounds(fv), grid.spacing[0], "x")
                 fa_ = coarse_grain(fv, g, kernel, fields=["velocity"], coordinates="x", domain="walls",

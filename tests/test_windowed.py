@@ -257,3 +257,42 @@ def test_rate_series_power_density_is_coarse_grains_bit_for_bit():
         want = float(M.region_mean(np.asarray(S, float), mask))
         assert want != 0.0
         assert res[mode][0]["S"][0] == want
+
+
+def test_rate_series_take_the_series_contact_stress():
+    """With the contact stress of the CG series (its central layer) the frames are read without
+    contacts and the rates are those of the contact loop bit for bit; the stress given is the
+    one used (zeros change S), and a stress of the wrong shape is one error naming the step."""
+    import dataclasses
+
+    frames, ref, log = _series()
+    rng = np.random.default_rng(3)
+    for k, fr in enumerate(frames):
+        X = fr.positions
+        i = rng.integers(0, len(X), 400)
+        j = (i + rng.choice([1, 12, 144], 400)) % len(X)
+        frames[k] = dataclasses.replace(
+            fr, pair_i=i, pair_j=j, pair_force=rng.normal(0, 1, (400, 3)),
+            pair_point=0.5 * (X[i] + X[j]))
+    bare = {f.step: dataclasses.replace(f, pair_i=None, pair_j=None, pair_force=None,
+                                        pair_point=None) for f in frames}
+    assert all(f.n_contacts == 0 for f in bare.values())
+    by_step = {f.step: f for f in frames}
+    grid = cg.Grid.slab(np.full(3, 6.0), 0.75, n=16)
+    k = Gaussian(1.5)
+    layer = {s: cg.coarse_grain(f, grid, k, fields=["contact_stress"])["contact_stress"][:, 1]
+             for s, f in by_step.items()}
+    read = lambda steps: [by_step[s] for s in steps]                       # noqa: E731
+    read_bare = lambda steps: [bare[s] for s in steps]                     # noqa: E731
+    args = ([1], ref, k, grid, log, 0.3)
+    full = windowed.rate_series_modes(read, read_bare, *args, all_steps=[0, 1, 2])
+    fast = windowed.rate_series_modes(read_bare, read_bare, *args, all_steps=[0, 1, 2],
+                                      contact_stress=layer.get)
+    zero = windowed.rate_series_modes(read_bare, read_bare, *args, all_steps=[0, 1, 2],
+                                      contact_stress=lambda s: np.zeros_like(layer[s]))
+    rs, rf, rz = full["displacement"][0], fast["displacement"][0], zero["displacement"][0]
+    assert rs["S"][0] == rf["S"][0] and rs["tr_eps_rate"][0] == rf["tr_eps_rate"][0]
+    assert abs(rz["S"][0] - rs["S"][0]) > 1e-6 * abs(rs["S"][0])
+    with pytest.raises(ValueError, match="step 1: no contact stress"):
+        windowed.rate_series_modes(read_bare, read_bare, *args, all_steps=[0, 1, 2],
+                                   contact_stress=lambda s: layer[s][:-1])
