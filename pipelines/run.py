@@ -91,6 +91,8 @@ def run_dir(runs: Path, name, size, engine="liggghts") -> Path:
 
 def samples_dir(runs: Path, engine="liggghts") -> Path:
     return Path(runs) / get_engine(engine).subdir / "samples"
+
+
 # contact_stress is written too: the windowed rates (pipelines/windowed.py) take it from the
 # series instead of reading every frame's contacts and running the contact loop again
 WRITE_FIELDS = ("density", "velocity", "volume_fraction", "displacement", "stress",

@@ -1020,3 +1020,16 @@ def test_selected_steps_jump_over_earlier_files(tmp_path):
         next(iter_frames(*pats, steps=[12000]))
     with pytest.raises(DumpError, match="truncated"):
         list(iter_frames(*pats))
+
+
+def test_columns_copy_equals_the_fancy_index():
+    """The reader's column copy: consecutive columns through a slice, others through a fancy
+    index; the same values either way, a C-contiguous array that owns its data."""
+    from cg.io.liggghts import _columns
+
+    data = np.random.default_rng(0).normal(size=(50, 9))
+    for cols in ([2, 3, 4], [4, 2, 3], [0, 8], [5]):
+        got = _columns(data, cols)
+        assert np.array_equal(got, data[:, cols]) and got.flags.c_contiguous and got.base is None
+        got[0, 0] = np.nan
+        assert not np.isnan(data).any()
