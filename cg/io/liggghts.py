@@ -1158,7 +1158,7 @@ def _columns(data, cols):
     cols = [int(c) for c in cols]
     if cols and cols == list(range(cols[0], cols[0] + len(cols))):
         return data[:, cols[0]:cols[0] + len(cols)].copy()
-    return np.array(data[:, cols])
+    return np.ascontiguousarray(data[:, cols])
 
 
 def _integral(a, path, what, line0, positive=True):
