@@ -12,6 +12,7 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -118,7 +119,10 @@ def _report(a):
     with tempfile.TemporaryDirectory() as tmp:
         steps = write_series(f"{tmp}/dumps", frames=a.frames)
         for w in (1, 2):
+            # each run's output (~2 GB of .vti and .npz) is removed before the next: left in
+            # place, its write-back to disk slowed the next run by half (measured)
             rate, shape = series_rate(w, f"{tmp}/dumps", steps, f"{tmp}/out{w}")
+            shutil.rmtree(f"{tmp}/out{w}", ignore_errors=True)
             res["series"][w] = rate
             print(f"{a.frames}-frame series (16^3 lattice, grid {shape}): {w} worker(s): "
                   f"{rate:.2f} frames/s", flush=True)
