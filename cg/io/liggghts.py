@@ -1189,7 +1189,7 @@ def _particles(h: _Header, data: np.ndarray):
         if miss:
             raise DumpError(f"{p}: step {h.step}: missing column {miss[0]!r}{why} "
                             f"(columns: {' '.join(h.columns)})")
-        return [data[:, idx[n]] for n in names]
+        return _columns(data, [idx[n] for n in names])
 
     if "id" not in idx:
         need("id")
@@ -1209,8 +1209,7 @@ def _particles(h: _Header, data: np.ndarray):
     else:
         partial = next((s for s in _POS_SETS if any(n in idx for n in s)), _POS_SETS[0])
         need(*partial, why=" (positions)")
-    need(*names)
-    X = _columns(data, [idx[n] for n in names])
+    X = need(*names)
     used.update(names)
     meta["coordinates"] = names[0]
     if names[0].startswith("xs"):
@@ -1219,8 +1218,7 @@ def _particles(h: _Header, data: np.ndarray):
         _finite(X, p, h.data_line, "the position from scaled coordinates")
     vnames = ("vx", "vy", "vz")
     if any(n in idx for n in vnames):
-        need(*vnames)
-        V = _columns(data, [idx[n] for n in vnames])
+        V = need(*vnames)
         meta["velocities_missing"] = False
     else:
         V = np.zeros_like(X)
@@ -1233,7 +1231,7 @@ def _particles(h: _Header, data: np.ndarray):
         R = 0.5 * data[:, idx["diameter"]]
         used.add("diameter")
     else:
-        R, = need("radius")
+        R = need("radius")[:, 0]
     bad = np.nonzero(R <= 0)[0]
     if bad.size:
         raise DumpError(f"{p}: line {h.data_line + bad[0]}: radius {float(R[bad[0]])!r} is not "
@@ -1258,8 +1256,8 @@ def _particles(h: _Header, data: np.ndarray):
             meta[key] = _columns(data, [idx[n] for n in names3])
             used.update(names3)
     if any(n in idx for n in _WINDOW_V) or _WINDOW_T in idx:
-        meta["window_velocities"] = np.column_stack(need(*_WINDOW_V, why=" (window velocities)"))
-        wt, = need(_WINDOW_T, why=" (the length of the velocity window)")
+        meta["window_velocities"] = need(*_WINDOW_V, why=" (window velocities)")
+        wt = need(_WINDOW_T, why=" (the length of the velocity window)")[:, 0]
         if wt.size and np.ptp(wt) > 1e-9 * max(abs(float(wt.max())), 1e-300):
             raise DumpError(f"{p}: step {h.step}: column {_WINDOW_T!r} differs between particles "
                             f"({float(wt.min())!r} to {float(wt.max())!r} s): one window per dump")
