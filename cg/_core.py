@@ -7,6 +7,7 @@ summed afterwards.  Kernel codes are those of :mod:`cg.kernel`.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
@@ -41,13 +42,31 @@ def _erfcx_table(xmax=8.0, per_unit=ERFCX_PER_UNIT, deg=8):
 
 
 _ERFCX_CACHE: list = []
+# The fit stored with the package: the same coefficients on every platform (a refit may differ in
+# the last bits with another LAPACK), and no scipy.special import and refit in each process
+# (0.15 s of a `cg fields` call).  tests/test_core.py checks it against a fresh fit.
+ERFCX_TABLE_FILE = Path(__file__).with_name("data") / "erfcx_table.npy"
 
 
 def erfcx_table():
-    """The erfcx coefficient table, made on first use (scipy is not imported at start-up)."""
+    """The erfcx coefficient table: the stored fit (``cg/data/erfcx_table.npy``), or fitted now
+    if that file is missing or of another layout (``write_erfcx_table`` writes it)."""
     if not _ERFCX_CACHE:
-        _ERFCX_CACHE.append(_erfcx_table())
+        try:
+            tab = np.load(ERFCX_TABLE_FILE, allow_pickle=False)
+            ok = tab.dtype == np.float64 and tab.shape == (int(np.ceil(8.0 * ERFCX_PER_UNIT)), 9)
+        except (OSError, ValueError):
+            ok = False
+        _ERFCX_CACHE.append(np.ascontiguousarray(tab) if ok else _erfcx_table())
     return _ERFCX_CACHE[0]
+
+
+def write_erfcx_table(path=ERFCX_TABLE_FILE):
+    """Fit the erfcx table and store it (``python -c "import cg._core as c; c.write_erfcx_table()"``)."""
+    tab = _erfcx_table()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    np.save(path, tab, allow_pickle=False)
+    return tab
 
 
 def __getattr__(name):              # ``from cg._core import _ERFCX``: the table, made lazily

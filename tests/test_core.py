@@ -14,6 +14,16 @@ def test_erfcx_table_accuracy():
     assert rel.max() < 5e-14                 # erfc·exp fallback beyond it (measured 1.4e-14)
 
 
+def test_erfcx_table_is_the_stored_fit():
+    """The loops use the fit stored with the package (no refit, no scipy.special in a run),
+    and it is the fit of today's code (a changed degree or spacing fails here)."""
+    stored = np.load(_core.ERFCX_TABLE_FILE, allow_pickle=False)
+    assert np.array_equal(_core.erfcx_table(), stored)
+    fresh = _core._erfcx_table()
+    assert fresh.shape == stored.shape
+    np.testing.assert_allclose(stored, fresh, rtol=1e-12, atol=1e-15 * np.abs(fresh).max())
+
+
 def test_gaussian_segments_match_closed_form_with_scipy_erf():
     """Random segments: short, long (clipped by the cutoff on both ends), zero-length, and
     partly outside the grid; the compiled erfcx path equals the numpy erf formula."""
