@@ -81,8 +81,9 @@ def test_dask_two_workers_equal_serial_and_average(tmp_path):
     rho = 0.5 * (f0["density"] + f1["density"])
     assert np.allclose(m["density"], rho, rtol=1e-14)
     ok = rho > 0
-    v = (np.nan_to_num(f0["density"][..., None] * f0["velocity"])
-         + np.nan_to_num(f1["density"][..., None] * f1["velocity"])) / (2 * rho[..., None])
+    mom = (np.nan_to_num(f0["density"][..., None] * f0["velocity"])
+           + np.nan_to_num(f1["density"][..., None] * f1["velocity"]))
+    v = np.divide(mom, 2 * rho[..., None], out=np.zeros_like(mom), where=ok[..., None])
     assert np.allclose(m["velocity"][ok], v[ok], rtol=1e-12)
     rvv = 0.5 * sum(np.nan_to_num(f["density"][..., None] * (f["velocity"] ** 2).sum(-1)[..., None])
                     for f in (f0, f1))[..., 0]
