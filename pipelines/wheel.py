@@ -433,11 +433,29 @@ class _WheelFrames(FrameAnalysis):
                         "profile_frames": self.prof_frames, "new_frames": self.n_new}
 
 
+CG_MARKER = "cg_time.json"
+
+
 def coarse_grain_run(setup: Setup, vtkdir: Path, force=False, quiet=False):
-    """Every frame on both moving grids -> VTK series; window mean; per-frame records."""
+    """Every frame on both moving grids -> VTK series; window mean; per-frame records.
+
+    ``cg_seconds`` is the wall-clock time of the pass that coarse-grained the frames
+    (``vtk/cg_time.json``): a rerun that only reads the written frames reports that pass's time,
+    not its own (``cg_reused``), or None where no pass recorded one."""
     t0 = time.time()
     res = _WheelFrames(setup, vtkdir, force=force, quiet=quiet).run().results
-    return {**res, "cg_seconds": time.time() - t0}
+    dt = time.time() - t0
+    marker = vtkdir / CG_MARKER
+    planes = 2 * len(res["records"])
+    if res["new_frames"] == 0 and not force:
+        try:
+            prev = json.loads(marker.read_text())
+        except (OSError, ValueError):
+            prev = {}
+        return {**res, "cg_seconds": prev.get("seconds"), "cg_reused": True,
+                "cg_planes_computed": prev.get("planes_computed")}
+    _write_json(marker, {"seconds": dt, "planes_computed": res["new_frames"], "planes": planes})
+    return {**res, "cg_seconds": dt, "cg_reused": False, "cg_planes_computed": res["new_frames"]}
 
 
 def _profiles(setup: Setup, fs):
@@ -896,7 +914,7 @@ def render_report(data):
              f"displacement reference = step 0 (settled bed, wheel at rest) |")
     L.append(f"| averaging | {w['frames_in_window']} frames, t = {w['window_time_s'][0]:.3f}–{w['window_time_s'][1]:.3f} s, "
              f"wheel at x = {w['window_x_m'][0]:.3f}–{w['window_x_m'][1]:.3f} m (≥ {cgs['end_margin_m']} m from the bin ends, at full speed) |")
-    L.append(f"| run time | bed {r['bed_runtime']}; wheel {r['wheel_runtime']}; CG {r['cg_seconds']:.1f} s |")
+    L.append(f"| run time | bed {r['bed_runtime']}; wheel {r['wheel_runtime']}; {_cg_time(r)} |")
     L += ["", "## σ_zz under the wheel vs the elastic half-space (Fig. 53)", "",
           f"p = F̄_z / A, depth from the tyre–soil interface z = {pa['z_interface_m']:.4g} m (load-weighted mean "
           f"contact height); boundary-free interval z = {hs['interval_z_m'][0]:.3g}–{hs['interval_z_m'][1]:.3g} m "
@@ -986,6 +1004,20 @@ def render_report(data):
         L.append("- Small size: a smoke test (a few hundred spheres, bed ~4 d deep, R = 1 d); its numbers are "
                  "not meaningful.")
     return "\n".join(L) + "\n"
+
+
+def _cg_time(r):
+    """The CG's run time for the report: the pass that computed the frames (a rerun that only
+    read them says so)."""
+    s = r.get("cg_seconds")
+    if s is None:
+        return "CG time not recorded (frames reused from a run before it was)"
+    t = f"CG {s:.1f} s"
+    done, n = r.get("cg_planes_computed"), r.get("cg_planes")
+    if done is not None and n and done < n:
+        t += f" ({done} of {n} frame grids computed in that pass, the rest reused)"
+    return t + (" (the pass that computed the frames; this analysis reused them)"
+                if r.get("cg_reused") else "")
 
 
 def _pct(v):
@@ -1090,6 +1122,8 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
         "NLUG": int(setup.v["NLUG"]), "bed_runtime": sim.get("bed_runtime"),
         "wheel_runtime": sim.get("wheel_runtime"), "bed_seconds": _seconds(sim.get("bed_runtime")),
         "wheel_seconds": _seconds(sim.get("wheel_runtime")), "cg_seconds": cg["cg_seconds"],
+        "cg_reused": cg["cg_reused"], "cg_planes_computed": cg["cg_planes_computed"],
+        "cg_planes": 2 * len(cg["records"]),
         "cpus": sim.get("cpus"), "load_average": [sim.get("load_average_start"), sim.get("load_average_end")],
         "frames": len(cg["records"]), "vars": vars_ or "", "sim_params": setup.params,
         "code": code_version(), "analysed": time.strftime("%Y-%m-%dT%H:%M:%S"),

@@ -344,6 +344,32 @@ def test_reuse_sim_analyses_a_run_whose_recorded_inputs_differ(small):
         marker.write_text(keep)
 
 
+def test_cg_time_is_the_pass_that_computed_the_frames(small):
+    """A rerun that only reads the written frames reports the CG time of the pass that computed
+    them (vtk/cg_time.json), not its own; without that record it says the time is unknown."""
+    from pipelines import wheel
+
+    base, data = small
+    r0 = data["run"]
+    assert r0["cg_reused"] is False and r0["cg_planes_computed"] == r0["cg_planes"] > 0
+    kw = dict(size="small", np_=1, runs=base / "runs", results=base / "results", quiet=True,
+              figures=False)
+    r = wheel.run(**kw)["run"]
+    report = Path(r["resdir"]) / "report.md"
+    assert r["cg_reused"] is True and r["cg_seconds"] == r0["cg_seconds"]
+    assert f"CG {r0['cg_seconds']:.1f} s (the pass that computed the frames" in report.read_text()
+    marker = Path(r["resdir"]) / "vtk" / wheel.CG_MARKER
+    keep = marker.read_text()
+    marker.unlink()
+    try:
+        d = wheel.run(**kw)
+        assert d["run"]["cg_seconds"] is None
+        assert "CG time not recorded" in report.read_text()
+        assert "run times in `report.md`" in wheel.readme_block(d)
+    finally:
+        marker.write_text(keep)
+
+
 def test_boundaries_verdict_known_answer():
     """The walls count as clear only while every wall's increment stays below the threshold:
     a floor loaded by 12 % of p is not clear, by 3 % it is; the increment is now − before."""
