@@ -188,6 +188,40 @@ def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, for
     return info
 
 
+# the bed's pre-stress counts as reached when the plate held it within this share (the
+# thesis' sample tolerance, "within 5 %"); held = the mean over the last PRESTRESS_HOLD_S
+# before the unloading starts (TPRESS)
+PRESTRESS_TOL = 0.05
+PRESTRESS_HOLD_S = 0.05
+
+
+def bed_prestress(beddir: Path, v):
+    """The bed's pre-stress as the engine measured it (``post/bed.txt`` of in.soil_bed: the
+    press plate's force over the bin's area): the pressure held over the last
+    PRESTRESS_HOLD_S before TPRESS, its maximum, and the plate's pressure at the end of the bed
+    stage (0 once the lifted plate is clear of the bed that springs back)."""
+    path = Path(beddir) / "post" / "bed.txt"
+    try:
+        d = np.loadtxt(path, comments="#", ndmin=2)
+    except (OSError, ValueError) as e:
+        raise PipelineError(f"{path}: cannot read the bed log ({e})") from None
+    if d.shape[0] == 0 or d.shape[1] < 8 or not np.isfinite(d[:, [0, 5, 7]]).all():
+        raise PipelineError(f"{path}: expected rows of 'time step plate_z plate_vz plate_force "
+                            f"p_plate p_target ke n' with finite values")
+    t, p, ke = d[:, 0], d[:, 5], d[:, 7]
+    tp, pbed = float(v["TPRESS"]), float(v["PBED"])
+    hold = (t > tp - PRESTRESS_HOLD_S) & (t <= tp)
+    if not hold.any():
+        raise PipelineError(f"{path}: no row in the {PRESTRESS_HOLD_S} s before TPRESS = {tp:g} s")
+    held = float(p[hold].mean())
+    return {"log": str(path), "target_Pa": pbed, "held_Pa": held,
+            "held_window_s": [tp - PRESTRESS_HOLD_S, tp], "max_Pa": float(p.max()),
+            "t_max_s": float(t[int(p.argmax())]), "end_Pa": float(p[-1]), "t_end_s": float(t[-1]),
+            "ke_end_J": float(ke[-1]), "tolerance": PRESTRESS_TOL,
+            "reached": bool(abs(held - pbed) <= PRESTRESS_TOL * pbed),
+            "plate_clear_at_end": bool(p[-1] == 0.0)}
+
+
 # ------------------------------------------------------------------------------------------
 # 2.–3. coarse graining on the moving grids, time average
 # ------------------------------------------------------------------------------------------
@@ -895,6 +929,8 @@ def render_report(data):
     L.append(f"| soil bed | {r['n_particles']} spheres, {r['bed_mass_kg']:.4g} kg; bin {r['bin_m'][0]:.3g} × "
              f"{r['bin_m'][1]:.3g} m, surface at z = {r['z_surface_m']:.4g} m (packing fraction {r['packing_fraction']:.3f}); "
              f"pre-stressed to {r['pbed_Pa']:.3g} Pa, unloaded, settled under gravity |")
+    if r.get("bed_prestress"):
+        L.append(f"| pre-stress (measured) | {_prestress(r['bed_prestress'])} |")
     L.append(f"| tyre | R = {r['RW']:.4g} m (scale {w['scale']:.3g} of the thesis' 0.75 m), width {r['WW']:.4g} m, "
              f"{r['NLUG']} lugs of {r['TREAD']:.3g} m, friction {r['sim_params']['friction_tyre']:g} |")
     L.append(f"| load | target {w['load_target_N']:.4g} N ({w['vehicle_mass_kg']:g} kg / {w['n_wheels']:g} wheels "
@@ -1006,6 +1042,17 @@ def render_report(data):
     return "\n".join(L) + "\n"
 
 
+def _prestress(b):
+    """The bed's measured pre-stress in words (report and README)."""
+    ok = "reached" if b["reached"] else "NOT reached"
+    return (f"the plate held {b['held_Pa'] / 1e3:.4g} kPa over t = {b['held_window_s'][0]:.3g}–"
+            f"{b['held_window_s'][1]:.3g} s (target {b['target_Pa'] / 1e3:.3g} kPa ± "
+            f"{100 * b['tolerance']:g} %: {ok}; max {b['max_Pa'] / 1e3:.4g} kPa at {b['t_max_s']:.3g} s); "
+            f"at the end of the bed stage ({b['t_end_s']:.3g} s) {b['end_Pa']:.3g} Pa on the plate "
+            f"({'clear of the bed' if b['plate_clear_at_end'] else 'still touching the bed'}), "
+            f"kinetic energy {b['ke_end_J']:.2g} J (`{Path(b['log']).name}`)")
+
+
 def _cg_time(r):
     """The CG's run time for the report: the pass that computed the frames (a rerun that only
     read them says so)."""
@@ -1047,6 +1094,10 @@ def readme_block(data):
     L = [f"Measured by `make wheel-test SIZE={r['size']}` ({r['n_particles']} spheres, "
          f"{r['bin_m'][0]:.3g} × {r['bin_m'][1]:.3g} m bin, bed {r['z_surface_m']:.3g} m deep, tyre R = "
          f"{r['RW']:.3g} m, {r['np']} ranks): {t}. "
+         + (f"Bed pre-stress held {r['bed_prestress']['held_Pa'] / 1e3:.4g} kPa (target "
+            f"{r['bed_prestress']['target_Pa'] / 1e3:.3g} kPa), plate "
+            f"{'clear' if r['bed_prestress']['plate_clear_at_end'] else 'still on the bed'} at the end. "
+            if r.get("bed_prestress") else "") +
          f"Mean F_z {w['Fz_mean_N']:.4g} ± {w['Fz_sd_N']:.3g} N (target {w['load_target_N']:.4g} N), "
          f"traction F_x/F_z = {w['traction_ratio']:.3f}, torque T_y = {w['Ty_mean_Nm']:.4g} N m, "
          f"sinkage {w['sinkage_mean_m'] * 1e3:.3g} mm, contact patch {pa['area_m2']:.3g} m² "
@@ -1118,7 +1169,8 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
         "n_particles": int(len(ref.radii)), "bed_mass_kg": float(ref.masses.sum()),
         "bin_m": [setup.x_hi - setup.x_lo, setup.y_hi - setup.y_lo], "z_surface_m": setup.zsurf,
         "packing_fraction": vol_p / (area * (setup.zsurf - setup.z_floor)),
-        "pbed_Pa": float(setup.v["PBED"]), "RW": setup.RW, "WW": setup.WW, "TREAD": setup.TREAD,
+        "pbed_Pa": float(setup.v["PBED"]), "bed_prestress": bed_prestress(beddir, setup.v),
+        "RW": setup.RW, "WW": setup.WW, "TREAD": setup.TREAD,
         "NLUG": int(setup.v["NLUG"]), "bed_runtime": sim.get("bed_runtime"),
         "wheel_runtime": sim.get("wheel_runtime"), "bed_seconds": _seconds(sim.get("bed_runtime")),
         "wheel_seconds": _seconds(sim.get("wheel_runtime")), "cg_seconds": cg["cg_seconds"],

@@ -344,6 +344,18 @@ def test_reuse_sim_analyses_a_run_whose_recorded_inputs_differ(small):
         marker.write_text(keep)
 
 
+def test_small_bed_prestress_measured(small):
+    """The small bed's plate held the 100 kPa pre-stress within 5 % and was clear at the end
+    (measured: see the report's row), and the report and README block say so."""
+    from pipelines import wheel
+
+    _, data = small
+    b = data["run"]["bed_prestress"]
+    assert b["target_Pa"] == 1e5 and b["reached"] and b["plate_clear_at_end"], b
+    assert "pre-stress (measured)" in (Path(data["run"]["resdir"]) / "report.md").read_text()
+    assert f"Bed pre-stress held {b['held_Pa'] / 1e3:.4g} kPa" in wheel.readme_block(data)
+
+
 def test_cg_time_is_the_pass_that_computed_the_frames(small):
     """A rerun that only reads the written frames reports the CG time of the pass that computed
     them (vtk/cg_time.json), not its own; without that record it says the time is unknown."""
@@ -368,6 +380,34 @@ def test_cg_time_is_the_pass_that_computed_the_frames(small):
         assert "run times in `report.md`" in wheel.readme_block(d)
     finally:
         marker.write_text(keep)
+
+
+def test_bed_prestress_known_answer(tmp_path):
+    """The measured pre-stress from a bed log: the mean plate pressure over the last 0.05 s
+    before TPRESS, the maximum, the plate at the end; short of the target by more than 5 %, or
+    a plate still on the bed, is said so; a log without its columns is one clear error."""
+    from pipelines import wheel
+
+    post = tmp_path / "post"
+    post.mkdir()
+    t = np.round(np.arange(1, 1201) * 1e-3, 6)                   # 1 ms rows to 1.2 s
+    p = np.where(t <= 1.0, 1e5 * np.minimum(1.0, t / 0.8), 0.0)  # ramp, hold 1e5 to 1.0 s, off
+    p[t > 1.15] = 1400.0                                          # the bed springs back onto it
+    ke = np.full_like(t, 0.5)
+    rows = np.column_stack([t, np.arange(len(t)) * 20, np.zeros((len(t), 3)), p,
+                            np.full_like(t, 1e5), ke, np.full_like(t, 100)])
+    np.savetxt(post / "bed.txt", rows, header="time step plate_z plate_vz plate_force p_plate p_target ke n")
+    b = wheel.bed_prestress(tmp_path, {"TPRESS": 1.0, "PBED": 1e5})
+    assert b["held_Pa"] == pytest.approx(1e5) and b["reached"]
+    assert b["max_Pa"] == pytest.approx(1e5) and b["t_end_s"] == pytest.approx(1.2)
+    assert b["end_Pa"] == 1400.0 and not b["plate_clear_at_end"]
+    b = wheel.bed_prestress(tmp_path, {"TPRESS": 0.7, "PBED": 1e5})  # still on the ramp
+    assert b["held_Pa"] == pytest.approx(1e5 * np.mean(t[(t > 0.7 - wheel.PRESTRESS_HOLD_S) & (t <= 0.7)]) / 0.8)
+    assert not b["reached"]
+    assert "NOT reached" in wheel._prestress(b) and "still touching the bed" in wheel._prestress(b)
+    np.savetxt(post / "bed.txt", rows[:, :5])
+    with pytest.raises(wheel.PipelineError, match="bed.txt: expected rows"):
+        wheel.bed_prestress(tmp_path, {"TPRESS": 1.0, "PBED": 1e5})
 
 
 def test_boundaries_verdict_known_answer():
