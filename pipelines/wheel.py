@@ -480,7 +480,7 @@ def coarse_grain_run(setup: Setup, vtkdir: Path, force=False, quiet=False):
     res = _WheelFrames(setup, vtkdir, force=force, quiet=quiet).run().results
     dt = time.time() - t0
     marker = vtkdir / CG_MARKER
-    planes = 2 * len(res["records"])
+    res["cg_planes"] = 2 * len(res["records"])
     if res["new_frames"] == 0 and not force:
         try:
             prev = json.loads(marker.read_text())
@@ -488,7 +488,7 @@ def coarse_grain_run(setup: Setup, vtkdir: Path, force=False, quiet=False):
             prev = {}
         return {**res, "cg_seconds": prev.get("seconds"), "cg_reused": True,
                 "cg_planes_computed": prev.get("planes_computed")}
-    _write_json(marker, {"seconds": dt, "planes_computed": res["new_frames"], "planes": planes})
+    _write_json(marker, {"seconds": dt, "planes_computed": res["new_frames"]})
     return {**res, "cg_seconds": dt, "cg_reused": False, "cg_planes_computed": res["new_frames"]}
 
 
@@ -563,6 +563,15 @@ def frohlich_fit(cg_prof, depth, m, Fz, A, nus=np.round(np.arange(1.5, 10.0001, 
             "best": best, "by_nu": by}
 
 
+def _lowest_load(wl, t0):
+    """The lowest running mean F_z (the controller's Fz_avg) once driving has started at t0."""
+    m = wl["time"] > t0
+    if not m.any():
+        return {"Fz_avg_min_after_drive_N": None, "t_Fz_avg_min_s": None}
+    k = int(np.argmin(np.where(m, wl["Fz_avg"], np.inf)))
+    return {"Fz_avg_min_after_drive_N": float(wl["Fz_avg"][k]), "t_Fz_avg_min_s": float(wl["time"][k])}
+
+
 def analyse(setup: Setup, cg):
     rec = cg["records"]
     win = [r for r in rec if r["in_window"]]
@@ -582,10 +591,12 @@ def analyse(setup: Setup, cg):
         "speed_m_s": float(setup.v["V"]), "slip": float(setup.v["SLIP"]),
         "drive_start_s": setup.drive_start,
         "Fz_avg_at_drive_start_N": float(np.interp(setup.drive_start, wl["time"], wl["Fz_avg"])),
+        **_lowest_load(wl, setup.drive_start),
         "window_time_s": [t_lo, t_hi], "window_x_m": [win[0]["x_wheel"], win[-1]["x_wheel"]],
         "frames_in_window": len(win),
     }
     wheel["traction_ratio"] = wheel["Fx_mean_N"] / Fz
+    wheel["Fz_window_vs_target"] = Fz / load_target - 1.0
     areas = np.array([r["patch_area"] for r in win], float)
     zint = np.array([r["patch_z_interface"] for r in win], float)
     A = float(np.nanmean(areas))
@@ -1091,14 +1102,21 @@ def readme_block(data):
               + (": a shared machine, the times are upper bounds)" if max(la) > ncpu + 0.5 else ")"))
     else:
         t += " (the machine's load was not recorded)"
+    bp = r.get("bed_prestress")
+    pre = (f"Bed pre-stress held {bp['held_Pa'] / 1e3:.4g} kPa (target {bp['target_Pa'] / 1e3:.3g} "
+           f"kPa), plate {'clear' if bp['plate_clear_at_end'] else 'still on the bed'} at the end. "
+           if bp else "")
+    load = (f"Pressed in at rest until t = {w['drive_start_s']:.3g} s, when the mean F_z was "
+            f"{w['Fz_avg_at_drive_start_N']:.4g} N"
+            + (f"; once driving, it fell to {w['Fz_avg_min_after_drive_N']:.4g} N at t = "
+               f"{w['t_Fz_avg_min_s']:.3g} s" if w.get("Fz_avg_min_after_drive_N") is not None else "")
+            + ". ")
+    short = (f", {_pct(abs(w['Fz_window_vs_target']))} {'below' if w['Fz_window_vs_target'] < 0 else 'above'} it"
+             if w.get("Fz_window_vs_target") is not None else "")
     L = [f"Measured by `make wheel-test SIZE={r['size']}` ({r['n_particles']} spheres, "
          f"{r['bin_m'][0]:.3g} × {r['bin_m'][1]:.3g} m bin, bed {r['z_surface_m']:.3g} m deep, tyre R = "
-         f"{r['RW']:.3g} m, {r['np']} ranks): {t}. "
-         + (f"Bed pre-stress held {r['bed_prestress']['held_Pa'] / 1e3:.4g} kPa (target "
-            f"{r['bed_prestress']['target_Pa'] / 1e3:.3g} kPa), plate "
-            f"{'clear' if r['bed_prestress']['plate_clear_at_end'] else 'still on the bed'} at the end. "
-            if r.get("bed_prestress") else "") +
-         f"Mean F_z {w['Fz_mean_N']:.4g} ± {w['Fz_sd_N']:.3g} N (target {w['load_target_N']:.4g} N), "
+         f"{r['RW']:.3g} m, {r['np']} ranks): {t}. " + pre + load +
+         f"Mean F_z {w['Fz_mean_N']:.4g} ± {w['Fz_sd_N']:.3g} N (target {w['load_target_N']:.4g} N{short}), "
          f"traction F_x/F_z = {w['traction_ratio']:.3f}, torque T_y = {w['Ty_mean_Nm']:.4g} N m, "
          f"sinkage {w['sinkage_mean_m'] * 1e3:.3g} mm, contact patch {pa['area_m2']:.3g} m² "
          f"({pa['length_m']:.3g} × {pa['width_m']:.3g} m). "
@@ -1175,7 +1193,7 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
         "wheel_runtime": sim.get("wheel_runtime"), "bed_seconds": _seconds(sim.get("bed_runtime")),
         "wheel_seconds": _seconds(sim.get("wheel_runtime")), "cg_seconds": cg["cg_seconds"],
         "cg_reused": cg["cg_reused"], "cg_planes_computed": cg["cg_planes_computed"],
-        "cg_planes": 2 * len(cg["records"]),
+        "cg_planes": cg["cg_planes"],
         "cpus": sim.get("cpus"), "load_average": [sim.get("load_average_start"), sim.get("load_average_end")],
         "frames": len(cg["records"]), "vars": vars_ or "", "sim_params": setup.params,
         "code": code_version(), "analysed": time.strftime("%Y-%m-%dT%H:%M:%S"),

@@ -344,6 +344,26 @@ def test_reuse_sim_analyses_a_run_whose_recorded_inputs_differ(small):
         marker.write_text(keep)
 
 
+def test_load_after_drive_start_from_the_wheel_log(small):
+    """The lowest running-mean F_z once driving (from post/wheel.txt, independently read here)
+    and the window's mean against the target, as the README block writes them."""
+    from pipelines import wheel
+
+    _, data = small
+    w = data["metrics"]["wheel"]
+    rows = np.loadtxt(Path(data["run"]["rundir"]) / "post" / "wheel.txt", ndmin=2)
+    t, fzavg = rows[:, 0], rows[:, 14]                  # time ... Fz_avg sinkage
+    after = t > w["drive_start_s"]
+    k = np.flatnonzero(after)[np.argmin(fzavg[after])]
+    assert w["Fz_avg_min_after_drive_N"] == pytest.approx(fzavg[k], rel=1e-9)
+    assert w["t_Fz_avg_min_s"] == pytest.approx(t[k])
+    assert w["Fz_window_vs_target"] == pytest.approx(w["Fz_mean_N"] / w["load_target_N"] - 1)
+    block = wheel.readme_block(data)
+    assert f"it fell to {w['Fz_avg_min_after_drive_N']:.4g} N at t = {w['t_Fz_avg_min_s']:.3g} s" in block
+    side = "below" if w["Fz_window_vs_target"] < 0 else "above"
+    assert f"{100 * abs(w['Fz_window_vs_target']):.1f} % {side} it)" in block
+
+
 def test_small_bed_prestress_measured(small):
     """The small bed's plate held the 100 kPa pre-stress within 5 % and was clear at the end
     (measured: see the report's row), and the report and README block say so."""
