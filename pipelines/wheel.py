@@ -2,13 +2,16 @@
 
     python -m pipelines.wheel [--size small|full|thesis] [--np N] [--runs runs] [--results results]
                               [--vars "-var NAME value ..."] [--width-d D] [--end-margin M]
-                              [--force-sim] [--force-bed] [--force-cg] [--no-figures] [-q]
+                              [--force-sim] [--reuse-sim] [--force-bed] [--reuse-bed] [--force-cg]
+                              [--no-figures] [-q]
 
 Steps (each skipped when its outputs are complete):
 
-1. simulation: ``sims/liggghts/run_wheel.sh wheel`` into ``<runs>/wheel_<size>/``; the soil
-   bed (in.soil_bed) is made first under ``<runs>/samples/soil_bed_<size>/`` if missing.
-   A marker ``pipeline_sim.json`` holds the settings; the step is skipped while it matches.
+1. simulation: the soil bed (``run_wheel.sh bed``, in.soil_bed) under
+   ``<runs>/samples/soil_bed_<size>/``, then ``run_wheel.sh wheel`` into ``<runs>/wheel_<size>/``.
+   Markers ``pipeline_bed.json`` and ``pipeline_sim.json`` hold what each was made from
+   (``bed_settings``, ``sim_settings``); a step is skipped while its marker matches, so runs
+   that differ only in wheel variables (the slips) share one bed.
 2. coarse graining of every dump frame on two grids that follow the wheel (thesis Figs. 20–21):
    an xz slab {nx, 3, nz} through y = 0 and a yz slab {3, ny, nz} through x = wheel centre,
    both horizontally centred at the wheel centre of that frame (from ``post/wheel.txt``),
@@ -33,6 +36,7 @@ import argparse
 import json
 import logging
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -62,6 +66,7 @@ BIN_WALLS = {"floor": (4, 2, +1), "side_ylo": (2, 1, +1), "side_yhi": (3, 1, -1)
 # applied pressure that foundation engineering takes as the edge of a load's zone of influence
 WALL_CLEAR_OVER_P = 0.10
 SIM_MARKER = "pipeline_sim.json"
+BED_MARKER = "pipeline_bed.json"
 WRITE_FIELDS = ("density", "velocity", "volume_fraction", "displacement", "stress", "pressure",
                 "strain", "strain_rate", "power_density")
 CG_FIELDS = ("density", "velocity", "volume_fraction", "displacement", "stress", "pressure",
@@ -82,10 +87,10 @@ SIZES = {
 # ------------------------------------------------------------------------------------------
 # small helpers
 # ------------------------------------------------------------------------------------------
-def read_size_vars(size, vars_=None):
+def read_size_vars(size, vars_=None, simdir=None):
     """index variables of sims/liggghts/inc/wheel_size_<size>.in, overridden by ``vars_``."""
     out = {}
-    for line in (SIMDIR / "inc" / f"wheel_size_{size}.in").read_text().splitlines():
+    for line in (Path(simdir or SIMDIR) / "inc" / f"wheel_size_{size}.in").read_text().splitlines():
         t = line.split("#")[0].split()
         if len(t) >= 4 and t[0] == "variable" and t[2] == "index":
             out[t[1]] = t[3]
@@ -130,46 +135,92 @@ def tyre_centre_from_stl(path):
 # ------------------------------------------------------------------------------------------
 # 1. simulation
 # ------------------------------------------------------------------------------------------
-def sim_settings(size, np_, vars_, simdir=None):
-    """What a simulation was made from: size, ranks, overrides and the SHA-256 of each engine
-    input (contents, not times: a fresh checkout or another worktree of the same code reuses
-    the run)."""
+# what run_wheel.sh passes to `make_wheel.py bed` besides what in.soil_bed reads
+BED_GEOMETRY_VARS = ("LX", "LY", "HBED", "PHIBED", "PHI0", "RW")
+BED_INPUTS = ("in.soil_bed", "make_wheel.py", "inc/common.in", "inc/soil_materials.in")
+WHEEL_INPUTS = ("in.wheel", "make_wheel.py", "inc/common.in", "inc/soil_materials.in",
+                "inc/contacts.in", "inc/restart_t0.in", "inc/params.in")
+_VAR_REF = re.compile(r"\$\{(\w+)\}|\bv_(\w+)")
+
+
+def _hashes(d, names):
     import hashlib
 
+    return {n: hashlib.sha256((d / n).read_bytes()).hexdigest() for n in names}
+
+
+def bed_settings(size, np_, vars_, simdir=None):
+    """What a soil bed is made from: the SHA-256 of the bed's engine inputs (contents, not
+    times) and the values, after the ``vars_`` overrides, of the size file's variables that
+    the bed reads (named in in.soil_bed or soil_materials.in, or passed to ``make_wheel.py
+    bed``).  A wheel-only variable (slip, load gain, speed) leaves the bed as it is; a bed
+    variable, an edit of the bed's inputs or another rank count makes it again."""
     d = Path(simdir or SIMDIR)
-    files = [d / "in.soil_bed", d / "in.wheel", d / "make_wheel.py", d / "inc" / "soil_materials.in",
-             d / "inc" / f"wheel_size_{size}.in"]
+    refs = set(BED_GEOMETRY_VARS)
+    for n in ("in.soil_bed", "inc/soil_materials.in"):
+        refs |= {a or b for a, b in _VAR_REF.findall((d / n).read_text())}
+    vals = read_size_vars(size, vars_, simdir=d)
+    return {"size": size, "np": int(np_), "vars": {k: vals[k] for k in sorted(refs) if k in vals},
+            "inputs": _hashes(d, BED_INPUTS)}
+
+
+def sim_settings(size, np_, vars_, simdir=None):
+    """What a wheel simulation was made from: size, ranks, overrides, the SHA-256 of each of
+    its engine inputs and of the size file (contents, not times: a fresh checkout or another
+    worktree of the same code reuses the run), and the settings of the bed it runs on."""
+    d = Path(simdir or SIMDIR)
     return {"size": size, "np": int(np_), "vars": vars_ or "",
-            "inputs": {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in files}}
+            "inputs": _hashes(d, WHEEL_INPUTS + (f"inc/wheel_size_{size}.in",)),
+            "bed": bed_settings(size, np_, vars_, simdir=d)}
 
 
-def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, force_bed=False,
-             timeout=None, quiet=False, reuse=False):
-    marker = rundir / SIM_MARKER
-    want = sim_settings(size, np_, vars_)
-    if not force and not force_bed and marker.is_file():
-        try:
-            have = json.loads(marker.read_text())
-        except ValueError:
-            have = {}
-        done = (rundir / "post" / "wheel.txt").is_file()
-        if done and (reuse or have.get("settings") == want):
-            log.info("simulation %s in %s (delete %s to rerun)",
-                     "reused as asked (--reuse-sim)" if reuse and have.get("settings") != want
-                     else "up to date", rundir, marker)
+def _read_marker(path):
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def ensure_bed(size, np_, beddir: Path, vars_=None, force=False, reuse=False, timeout=None,
+               quiet=False):
+    """The soil bed in ``beddir``, made by ``run_wheel.sh bed`` unless its marker
+    (``pipeline_bed.json``) records today's bed settings.  ``reuse`` (--reuse-bed) keeps a
+    finished bed whose marker is missing or records other settings, and marks it as adopted
+    (the marker keeps what it recorded before), so that the run's metrics say so."""
+    beddir = Path(beddir)
+    marker = beddir / BED_MARKER
+    want = bed_settings(size, np_, vars_)
+    have = _read_marker(marker)
+    done = (beddir / "sample.restart").is_file() and (beddir / "post" / "bed.txt").is_file()
+    if done and not force:
+        if have.get("settings") == want:
+            log.info("bed up to date in %s (delete %s to remake it)", beddir, marker)
             return have
-    if shutil.which(os.environ.get("LIGGGHTS", "liggghts")) is None:
-        raise PipelineError("liggghts not found on PATH (Debian package 'liggghts'; `make deb`)")
-    if force_bed and beddir.exists():
+        if reuse:
+            log.warning("bed in %s reused as asked (--reuse-bed): its marker %s", beddir,
+                        "records other settings" if have else "is missing")
+            info = {**have, "settings": want, "adopted": {
+                "at": time.strftime("%Y-%m-%dT%H:%M:%S"), "recorded_settings": have.get("settings"),
+                "runtime": _read(beddir / "runtime.txt")}}
+            _write_json(marker, info)
+            return info
+    if beddir.exists():
+        log.info("bed in %s %s: making it again", beddir,
+                 "forced" if force else "unfinished" if not done else
+                 "made from other settings" if have else "has no marker")
         shutil.rmtree(beddir)
-    if marker.exists():
-        marker.unlink()
-    cmd = ["bash", str(RUN_WHEEL), "wheel", f"SIZE={size}", f"NP={np_}", f"OUT={rundir}",
-           f"BED={beddir}"]
+    cmd = ["bash", str(RUN_WHEEL), "bed", f"SIZE={size}", f"NP={np_}", f"OUT={beddir}"]
     if vars_:
         cmd.append(f"VARS={vars_}")
     if timeout:
         cmd.append(f"TIMEOUT={int(timeout)}")
+    res, info = _run_engine(cmd, quiet, beddir)
+    info["runtime"] = _read(beddir / "runtime.txt")
+    _write_json(marker, {"settings": want, **info})
+    return {"settings": want, **info}
+
+
+def _run_engine(cmd, quiet, where):
     env = dict(os.environ)
     env.setdefault("PYTHON", sys.executable)
     log.info("simulating: %s", " ".join(shlex.quote(c) for c in cmd))
@@ -178,12 +229,40 @@ def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, for
     res = subprocess.run(cmd, env=env, capture_output=quiet, text=True)
     if res.returncode != 0:
         msg = (res.stderr or "")[-2000:] if quiet else ""
-        raise PipelineError(f"run_wheel.sh failed (rc {res.returncode}); see {rundir}/screen.txt\n{msg}")
+        raise PipelineError(f"run_wheel.sh failed (rc {res.returncode}); see {where}/screen.txt\n{msg}")
     # the machine's load around the run: wall-clock times on a shared machine are upper bounds
-    info = {"settings": want, "wall_s": time.time() - t0, "cpus": os.cpu_count(),
-            "load_average_start": load0, "load_average_end": os.getloadavg()[0],
-            "bed_runtime": _read(beddir / "runtime.txt"), "wheel_runtime": _read(rundir / "runtime.txt"),
-            "bed_dir": str(beddir)}
+    return res, {"wall_s": time.time() - t0, "cpus": os.cpu_count(), "load_average_start": load0,
+                 "load_average_end": os.getloadavg()[0]}
+
+
+def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, force_bed=False,
+             timeout=None, quiet=False, reuse=False, reuse_bed=False):
+    marker = rundir / SIM_MARKER
+    want = sim_settings(size, np_, vars_)
+    if not force and not force_bed and marker.is_file():
+        have = _read_marker(marker)
+        done = (rundir / "post" / "wheel.txt").is_file()
+        if done and (reuse or have.get("settings") == want):
+            log.info("simulation %s in %s (delete %s to rerun)",
+                     "reused as asked (--reuse-sim)" if reuse and have.get("settings") != want
+                     else "up to date", rundir, marker)
+            return have
+    if shutil.which(os.environ.get("LIGGGHTS", "liggghts")) is None:
+        raise PipelineError("liggghts not found on PATH (Debian package 'liggghts'; `make deb`)")
+    bed = ensure_bed(size, np_, beddir, vars_, force=force_bed, reuse=reuse_bed, timeout=timeout,
+                     quiet=quiet)
+    if marker.exists():
+        marker.unlink()
+    cmd = ["bash", str(RUN_WHEEL), "wheel", f"SIZE={size}", f"NP={np_}", f"OUT={rundir}",
+           f"BED={beddir}"]
+    if vars_:
+        cmd.append(f"VARS={vars_}")
+    if timeout:
+        cmd.append(f"TIMEOUT={int(timeout)}")
+    res, info = _run_engine(cmd, quiet, rundir)
+    info = {"settings": want, **info, "bed_runtime": bed.get("runtime"),
+            "wheel_runtime": _read(rundir / "runtime.txt"), "bed_dir": str(beddir),
+            "bed_adopted": bed.get("adopted")}
     _write_json(marker, info)
     return info
 
@@ -1163,7 +1242,7 @@ def readme_slip_block(data):
 # ------------------------------------------------------------------------------------------
 def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=None,
         end_margin=None, force_sim=False, force_bed=False, force_cg=False, figures=True,
-        quiet=False, timeout=None, tag="", readme=None, reuse_sim=False):
+        quiet=False, timeout=None, tag="", readme=None, reuse_sim=False, reuse_bed=False):
     """One wheel run end to end; with ``readme``, its numbers also replace the README's
     ``wheel-<size>`` block."""
     runs, results = Path(runs).resolve(), Path(results).resolve()
@@ -1171,7 +1250,7 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
     beddir = runs / "samples" / f"soil_bed_{size}"
     resdir = results / (("wheel" if size == "full" else f"wheel-{size}") + tag.replace("_", "-"))
     sim = simulate(size, np_, rundir, beddir, vars_=vars_, force=force_sim, force_bed=force_bed,
-                   timeout=timeout, quiet=quiet, reuse=reuse_sim)
+                   timeout=timeout, quiet=quiet, reuse=reuse_sim, reuse_bed=reuse_bed)
     setup = Setup(rundir, size, width_d=width_d, end_margin=end_margin, vars_=vars_)
     vtkdir = resdir / "vtk"
     cg = coarse_grain_run(setup, vtkdir, force=force_cg, quiet=quiet)
@@ -1188,6 +1267,7 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
         "bin_m": [setup.x_hi - setup.x_lo, setup.y_hi - setup.y_lo], "z_surface_m": setup.zsurf,
         "packing_fraction": vol_p / (area * (setup.zsurf - setup.z_floor)),
         "pbed_Pa": float(setup.v["PBED"]), "bed_prestress": bed_prestress(beddir, setup.v),
+        "bed_marker": _read_marker(beddir / BED_MARKER) or None,
         "RW": setup.RW, "WW": setup.WW, "TREAD": setup.TREAD,
         "NLUG": int(setup.v["NLUG"]), "bed_runtime": sim.get("bed_runtime"),
         "wheel_runtime": sim.get("wheel_runtime"), "bed_seconds": _seconds(sim.get("bed_runtime")),
@@ -1312,6 +1392,9 @@ def make_parser():
                     help="analyse the finished simulation in the run folder even if its recorded "
                     "inputs differ from today's (its marker still has to be there)")
     ap.add_argument("--force-bed", action="store_true")
+    ap.add_argument("--reuse-bed", action="store_true",
+                    help="run the wheel on the finished bed in the bed folder even if its marker is "
+                    "missing or records other bed settings; the marker then records it as adopted")
     ap.add_argument("--force-cg", action="store_true")
     ap.add_argument("--no-figures", action="store_true")
     ap.add_argument("--slips", default=None,
@@ -1340,7 +1423,7 @@ def main(argv=None):
             return 0
         run(a.size, a.np_, a.runs, a.results, a.vars, a.width_d, a.end_margin, a.force_sim,
             a.force_bed, a.force_cg, not a.no_figures, a.quiet, a.timeout, readme=readme,
-            reuse_sim=a.reuse_sim)
+            reuse_sim=a.reuse_sim, reuse_bed=a.reuse_bed)
     except PipelineError as e:
         print(f"pipelines.wheel: error: {e}", file=sys.stderr)
         return 2

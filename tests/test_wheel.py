@@ -6,6 +6,7 @@ wheel (against the tyre mesh the engine dumped, an independent record of where t
 the time-averaged σ_zz under the wheel is compressive and decays with depth, the half-space
 formula, and the outputs.  Runs in ~30 s on 2 cores."""
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -196,10 +197,13 @@ def test_wheel_against_slip(small):
     base, _ = small
     readme = base / "README.md"
     readme.write_text("<!-- wheel-slip-small:start -->\n<!-- wheel-slip-small:end -->\n")
+    bed = base / "runs" / "samples" / "soil_bed_small" / "sample.restart"
+    t_bed = bed.stat().st_mtime_ns
     d = wheel.run_slips([0.3, 0.1, 0.05], size="small", np_=1, runs=base / "runs",
                         results=base / "results", quiet=True, readme=readme)
     rows = d["rows"]
     assert [r["slip"] for r in rows] == [0.05, 0.1, 0.3]
+    assert bed.stat().st_mtime_ns == t_bed                  # one bed: the slips did not remake it
     # the size's own slip (0.1) is the fixture's plain run, reused, not simulated again
     assert rows[1]["wheel_log"] == str(base / "runs" / "wheel_small" / "post" / "wheel.txt")
     assert rows[1]["Fz_mean_N"] == small[1]["metrics"]["wheel"]["Fz_mean_N"]
@@ -298,10 +302,7 @@ def test_wheel_readme_block(small, tmp_path):
     assert bare.read_text() == "no markers\n"
 
 
-def test_sim_settings_follow_contents_not_times(tmp_path):
-    """A simulation is reused when its engine inputs have the same contents (another checkout
-    or worktree, a touched file), and redone when a byte changes."""
-    import os
+def _copy_sims(tmp_path):
     import shutil as sh
 
     from pipelines import wheel
@@ -310,8 +311,20 @@ def test_sim_settings_follow_contents_not_times(tmp_path):
     (d / "inc").mkdir(parents=True)
     for name in ("in.soil_bed", "in.wheel", "make_wheel.py"):
         sh.copy(wheel.SIMDIR / name, d / name)
-    for name in ("soil_materials.in", "wheel_size_small.in"):
+    for name in ("common.in", "soil_materials.in", "contacts.in", "restart_t0.in", "params.in",
+                 "wheel_size_small.in"):
         sh.copy(wheel.SIMDIR / "inc" / name, d / "inc" / name)
+    return d
+
+
+def test_sim_settings_follow_contents_not_times(tmp_path):
+    """A simulation is reused when its engine inputs have the same contents (another checkout
+    or worktree, a touched file), and redone when a byte changes."""
+    import os
+
+    from pipelines import wheel
+
+    d = _copy_sims(tmp_path)
     a = wheel.sim_settings("small", 1, None, simdir=d)
     assert a == wheel.sim_settings("small", 1, None)             # same contents as the repo's
     os.utime(d / "in.wheel", (1e9, 1e9))
@@ -319,6 +332,79 @@ def test_sim_settings_follow_contents_not_times(tmp_path):
     (d / "in.wheel").write_text((d / "in.wheel").read_text() + "\n")
     assert wheel.sim_settings("small", 1, None, simdir=d)["inputs"]["in.wheel"] != a["inputs"]["in.wheel"]
     assert wheel.sim_settings("small", 2, None, simdir=d)["np"] == 2
+    # an include both stages read (it was not hashed before)
+    (d / "inc" / "common.in").write_text((d / "inc" / "common.in").read_text() + "\n")
+    b = wheel.sim_settings("small", 1, None, simdir=d)
+    assert b["inputs"]["inc/common.in"] != a["inputs"]["inc/common.in"]
+    assert b["bed"]["inputs"]["inc/common.in"] != a["bed"]["inputs"]["inc/common.in"]
+
+
+def test_bed_settings_take_the_bed_variables_only(tmp_path):
+    """The bed is made again when what it reads changes (a bed variable in the size file or in
+    --vars, in.soil_bed, the rank count), and kept when only the wheel's variables change
+    (the slips share one bed)."""
+    from pipelines import wheel
+
+    d = _copy_sims(tmp_path)
+    size = d / "inc" / "wheel_size_small.in"
+    text = size.read_text()
+    a = wheel.bed_settings("small", 1, None, simdir=d)
+    assert {"LX", "LY", "HBED", "PBED", "TPRESS", "TEND", "RW"} <= set(a["vars"])
+    assert not {"SLIP", "VZMAX", "V", "XEND"} & set(a["vars"])
+    assert a["vars"]["TPRESS"] == float(wheel.read_size_vars("small", simdir=d)["TPRESS"])
+    # wheel-only changes: a slip override, an edited wheel variable, a new one, a comment
+    assert wheel.bed_settings("small", 1, "-var SLIP 0.2", simdir=d) == a
+    size.write_text(re.sub(r"variable VZMAX +index +\S+", "variable VZMAX index 0.3", text)
+                    + "variable KZ index 4.  # a new wheel variable\n")
+    assert wheel.read_size_vars("small", simdir=d)["VZMAX"] == 0.3
+    assert wheel.bed_settings("small", 1, None, simdir=d) == a
+    assert wheel.sim_settings("small", 1, None, simdir=d)["bed"] == a
+    # bed changes
+    size.write_text(re.sub(r"variable TPRESS +index +\S+", "variable TPRESS index 9.9", text))
+    assert wheel.bed_settings("small", 1, None, simdir=d)["vars"]["TPRESS"] == 9.9
+    size.write_text(text)
+    assert wheel.bed_settings("small", 1, "-var PBED 5e4", simdir=d)["vars"]["PBED"] == 5e4
+    assert wheel.bed_settings("small", 2, None, simdir=d) != a
+    (d / "in.soil_bed").write_text((d / "in.soil_bed").read_text() + "\n")
+    assert wheel.bed_settings("small", 1, None, simdir=d)["inputs"] != a["inputs"]
+
+
+def test_bed_marker_reuse_adopt_and_remake(small, tmp_path, monkeypatch):
+    """The fixture's bed has a marker with today's settings; a bed whose marker records other
+    settings is made again (here: the engine call is replaced, so that no bed is made and the
+    call is seen), unless --reuse-bed adopts it, which the marker then says."""
+    from pipelines import wheel
+
+    base, data = small
+    beddir = Path(data["run"]["beddir"])
+    m = json.loads((beddir / wheel.BED_MARKER).read_text())
+    assert m["settings"] == wheel.bed_settings("small", 1, None)
+    assert data["run"]["bed_marker"]["settings"] == m["settings"] and "adopted" not in m
+    assert m["wall_s"] > 0 and m["runtime"]
+    assert wheel.ensure_bed("small", 1, beddir) == m                       # up to date: kept
+    bed = tmp_path / "bed"
+    import shutil as sh
+
+    sh.copytree(beddir, bed)
+    stale = dict(m, settings={**m["settings"], "vars": {**m["settings"]["vars"], "PBED": 1.0}})
+    (bed / wheel.BED_MARKER).write_text(json.dumps(stale))
+    calls = []
+
+    def fake(cmd, quiet, where):
+        calls.append(cmd)
+        raise wheel.PipelineError("engine not run in this test")
+
+    monkeypatch.setattr(wheel, "_run_engine", fake)
+    got = wheel.ensure_bed("small", 1, bed, reuse=True)
+    assert not calls and got["settings"] == m["settings"]
+    assert got["adopted"]["recorded_settings"] == stale["settings"]
+    assert json.loads((bed / wheel.BED_MARKER).read_text()) == json.loads(json.dumps(got))
+    assert wheel.ensure_bed("small", 1, bed) == json.loads(json.dumps(got))  # adopted: kept
+    (bed / wheel.BED_MARKER).write_text(json.dumps(stale))
+    with pytest.raises(wheel.PipelineError, match="engine not run"):
+        wheel.ensure_bed("small", 1, bed)
+    assert calls and calls[0][2:4] == ["bed", "SIZE=small"] and f"OUT={bed}" in calls[0]
+    assert not bed.exists()                                # the stale bed was removed first
 
 
 def test_reuse_sim_analyses_a_run_whose_recorded_inputs_differ(small):
