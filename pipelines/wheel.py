@@ -1181,6 +1181,9 @@ def readme_block(data):
               + (": a shared machine, the times are upper bounds)" if max(la) > ncpu + 0.5 else ")"))
     else:
         t += " (the machine's load was not recorded)"
+    if (r.get("bed_marker") or {}).get("adopted"):
+        t += (" (the bed from an earlier pass, adopted with `--reuse-bed`: its marker did not "
+              "record today's bed settings)")
     bp = r.get("bed_prestress")
     pre = (f"Bed pre-stress held {bp['held_Pa'] / 1e3:.4g} kPa (target {bp['target_Pa'] / 1e3:.3g} "
            f"kPa), plate {'clear' if bp['plate_clear_at_end'] else 'still on the bed'} at the end. "

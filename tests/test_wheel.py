@@ -405,6 +405,9 @@ def test_bed_marker_reuse_adopt_and_remake(small, tmp_path, monkeypatch):
         wheel.ensure_bed("small", 1, bed)
     assert calls and calls[0][2:4] == ["bed", "SIZE=small"] and f"OUT={bed}" in calls[0]
     assert not bed.exists()                                # the stale bed was removed first
+    # the README block says when the run's bed was adopted
+    assert "--reuse-bed" not in wheel.readme_block(data)
+    assert "adopted with `--reuse-bed`" in wheel.readme_block({**data, "run": {**data["run"], "bed_marker": got}})
 
 
 def test_reuse_sim_analyses_a_run_whose_recorded_inputs_differ(small):
