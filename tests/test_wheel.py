@@ -410,6 +410,39 @@ def test_bed_marker_reuse_adopt_and_remake(small, tmp_path, monkeypatch):
     assert "adopted with `--reuse-bed`" in wheel.readme_block({**data, "run": {**data["run"], "bed_marker": got}})
 
 
+def test_load_law_integral_from_the_wheel_log(small):
+    """in.wheel's load law with its integral term (TI > 0), checked against the engine's own
+    log: logged every step, the speed it set is -VZMAX clip(KZ (e + I/TI)) with I the sum of
+    e dt since driving started, e = (LOAD - <Fz>)/LOAD (up to the one step by which the log
+    lags the running mean).  A run on the fixture's bed, with the gain and integral time of
+    the thesis size's order."""
+    from pipelines import simparams, wheel
+
+    base, data = small
+    rundir = base / "runs" / "wheel_small_pi"
+    ti, kz = 0.05, 3.0
+    wheel.simulate("small", 1, rundir, Path(data["run"]["beddir"]), quiet=True,
+                   vars_=f"-var TI {ti:g} -var KZ {kz:g} -var WHEELEVERY 1 -var XEND 0.2")
+    p = simparams.read(rundir, required=("dt", "load_target", "drive_start", "load_gain",
+                                          "load_speed_limit", "load_integral_time"))
+    assert (p["load_gain"], p["load_integral_time"]) == (kz, ti)
+    d = np.loadtxt(rundir / "post" / "wheel.txt", ndmin=2)
+    t, vz, fzavg = d[:, 0], d[:, 6], d[:, 14]
+    load, dt, vmax = p["load_target"], p["dt"], p["load_speed_limit"]
+    e = (load - fzavg) / load
+    drive = t > p["drive_start"] + 0.5 * dt
+    assert drive.sum() > 1000
+    # I at each logged step: the log is written before the running mean takes that step's e
+    integral = np.concatenate([[0.0], np.cumsum(np.where(drive, e, 0.0))[:-1]]) * dt
+    u = -vz / vmax                                                # = clip(KZ (e + I/TI))
+    free = drive & (np.abs(u) < 0.999)
+    assert free.sum() > 0.5 * drive.sum()
+    i_engine = ti * (u[free] / kz - e[free])
+    # within one step's e dt (where the running mean starts), over the whole run
+    assert np.abs(i_engine - integral[free]).max() <= 2 * np.abs(e[drive]).max() * dt
+    assert np.abs(integral[free]).max() > 50 * np.abs(e[drive]).max() * dt   # and I is not ~0
+
+
 def test_reuse_sim_analyses_a_run_whose_recorded_inputs_differ(small):
     """--reuse-sim: a finished run is analysed again although its marker records other inputs
     (e.g. a run made before an input was edited); the simulation is not redone."""
