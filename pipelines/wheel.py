@@ -164,13 +164,24 @@ def bed_settings(size, np_, vars_, simdir=None):
             "inputs": _hashes(d, BED_INPUTS)}
 
 
+def _definitions_hash(path):
+    """SHA-256 of a size file's definitions: comments and spacing left out (the file holds
+    only ``variable`` lines; a corrected comment does not make a run stale)."""
+    import hashlib
+
+    lines = (" ".join(ln.split("#")[0].split()) for ln in Path(path).read_text().splitlines())
+    return hashlib.sha256("\n".join(ln for ln in lines if ln).encode()).hexdigest()
+
+
 def sim_settings(size, np_, vars_, simdir=None):
     """What a wheel simulation was made from: size, ranks, overrides, the SHA-256 of each of
-    its engine inputs and of the size file (contents, not times: a fresh checkout or another
-    worktree of the same code reuses the run), and the settings of the bed it runs on."""
+    its engine inputs (contents, not times: a fresh checkout or another worktree of the same
+    code reuses the run) and of the size file's definitions, and the settings of the bed it
+    runs on."""
     d = Path(simdir or SIMDIR)
+    name = f"inc/wheel_size_{size}.in"
     return {"size": size, "np": int(np_), "vars": vars_ or "",
-            "inputs": _hashes(d, WHEEL_INPUTS + (f"inc/wheel_size_{size}.in",)),
+            "inputs": {**_hashes(d, WHEEL_INPUTS), name + " (definitions)": _definitions_hash(d / name)},
             "bed": bed_settings(size, np_, vars_, simdir=d)}
 
 
@@ -199,9 +210,8 @@ def ensure_bed(size, np_, beddir: Path, vars_=None, force=False, reuse=False, ti
         if reuse:
             log.warning("bed in %s reused as asked (--reuse-bed): its marker %s", beddir,
                         "records other settings" if have else "is missing")
-            info = {**have, "settings": want, "adopted": {
-                "at": time.strftime("%Y-%m-%dT%H:%M:%S"), "recorded_settings": have.get("settings"),
-                "runtime": _read(beddir / "runtime.txt")}}
+            info = {**have, "settings": want, "runtime": _read(beddir / "runtime.txt"), "adopted": {
+                "at": time.strftime("%Y-%m-%dT%H:%M:%S"), "recorded_settings": have.get("settings")}}
             _write_json(marker, info)
             return info
     if beddir.exists():
@@ -1262,6 +1272,8 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
     res = analyse(setup, cg)
     figs = make_figures(setup, cg, res, resdir) if figures else []
     ref = setup.ref
+    # the bed's own record of its run (a reused or adopted bed keeps it)
+    bed_runtime = sim.get("bed_runtime") or _read(beddir / "runtime.txt")
     area = (setup.x_hi - setup.x_lo) * (setup.y_hi - setup.y_lo)
     vol_p = float(np.sum(4.0 / 3.0 * np.pi * ref.radii**3))
     run_info = {
@@ -1272,8 +1284,8 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
         "pbed_Pa": float(setup.v["PBED"]), "bed_prestress": bed_prestress(beddir, setup.v),
         "bed_marker": _read_marker(beddir / BED_MARKER) or None,
         "RW": setup.RW, "WW": setup.WW, "TREAD": setup.TREAD,
-        "NLUG": int(setup.v["NLUG"]), "bed_runtime": sim.get("bed_runtime"),
-        "wheel_runtime": sim.get("wheel_runtime"), "bed_seconds": _seconds(sim.get("bed_runtime")),
+        "NLUG": int(setup.v["NLUG"]), "bed_runtime": bed_runtime,
+        "wheel_runtime": sim.get("wheel_runtime"), "bed_seconds": _seconds(bed_runtime),
         "wheel_seconds": _seconds(sim.get("wheel_runtime")), "cg_seconds": cg["cg_seconds"],
         "cg_reused": cg["cg_reused"], "cg_planes_computed": cg["cg_planes_computed"],
         "cg_planes": cg["cg_planes"],

@@ -332,6 +332,15 @@ def test_sim_settings_follow_contents_not_times(tmp_path):
     (d / "in.wheel").write_text((d / "in.wheel").read_text() + "\n")
     assert wheel.sim_settings("small", 1, None, simdir=d)["inputs"]["in.wheel"] != a["inputs"]["in.wheel"]
     assert wheel.sim_settings("small", 2, None, simdir=d)["np"] == 2
+    # the size file counts by its definitions: a comment or spacing does not make a run stale
+    size = d / "inc" / "wheel_size_small.in"
+    text = size.read_text()
+    key = "inc/wheel_size_small.in (definitions)"
+    size.write_text("# a new comment\n" + text.replace("variable V ", "variable   V ") + "\n\n")
+    assert wheel.sim_settings("small", 1, None, simdir=d)["inputs"][key] == a["inputs"][key]
+    size.write_text(re.sub(r"variable V +index +\S+", "variable V index 0.25", text))
+    assert wheel.sim_settings("small", 1, None, simdir=d)["inputs"][key] != a["inputs"][key]
+    size.write_text(text)
     # an include both stages read (it was not hashed before)
     (d / "inc" / "common.in").write_text((d / "inc" / "common.in").read_text() + "\n")
     b = wheel.sim_settings("small", 1, None, simdir=d)
@@ -398,6 +407,7 @@ def test_bed_marker_reuse_adopt_and_remake(small, tmp_path, monkeypatch):
     got = wheel.ensure_bed("small", 1, bed, reuse=True)
     assert not calls and got["settings"] == m["settings"]
     assert got["adopted"]["recorded_settings"] == stale["settings"]
+    assert got["runtime"] == (bed / "runtime.txt").read_text().strip() and "wall clock" in got["runtime"]
     assert json.loads((bed / wheel.BED_MARKER).read_text()) == json.loads(json.dumps(got))
     assert wheel.ensure_bed("small", 1, bed) == json.loads(json.dumps(got))  # adopted: kept
     (bed / wheel.BED_MARKER).write_text(json.dumps(stale))
