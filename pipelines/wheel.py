@@ -224,7 +224,7 @@ def ensure_bed(size, np_, beddir: Path, vars_=None, force=False, reuse=False, ti
         cmd.append(f"VARS={vars_}")
     if timeout:
         cmd.append(f"TIMEOUT={int(timeout)}")
-    res, info = _run_engine(cmd, quiet, beddir)
+    info = _run_engine(cmd, quiet, beddir)
     info["runtime"] = _read(beddir / "runtime.txt")
     _write_json(marker, {"settings": want, **info})
     return {"settings": want, **info}
@@ -241,7 +241,7 @@ def _run_engine(cmd, quiet, where):
         msg = (res.stderr or "")[-2000:] if quiet else ""
         raise PipelineError(f"run_wheel.sh failed (rc {res.returncode}); see {where}/screen.txt\n{msg}")
     # the machine's load around the run: wall-clock times on a shared machine are upper bounds
-    return res, {"wall_s": time.time() - t0, "cpus": os.cpu_count(), "load_average_start": load0,
+    return {"wall_s": time.time() - t0, "cpus": os.cpu_count(), "load_average_start": load0,
                  "load_average_end": os.getloadavg()[0]}
 
 
@@ -269,7 +269,7 @@ def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, for
         cmd.append(f"VARS={vars_}")
     if timeout:
         cmd.append(f"TIMEOUT={int(timeout)}")
-    res, info = _run_engine(cmd, quiet, rundir)
+    info = _run_engine(cmd, quiet, rundir)
     info = {"settings": want, **info, "bed_runtime": bed.get("runtime"),
             "wheel_runtime": _read(rundir / "runtime.txt"), "bed_dir": str(beddir),
             "bed_adopted": bed.get("adopted")}

@@ -12,8 +12,9 @@
 #          thesis (~123 k spheres, the thesis' tyre and load); inc/wheel_size_<SIZE>.in
 #   NP     MPI ranks (default 1; >1 uses mpirun, root-safe)
 #   VARS   LIGGGHTS index-variable overrides; the geometry ones (LX LY HBED PHIBED PHI0 RW WW
-#          TREAD NLUG) are passed to make_wheel.py too.  A bed made with other VARS than the
-#          wheel run is not detected: give the bed its own BED=dir.
+#          TREAD NLUG) are passed to make_wheel.py too.  This script does not check what an
+#          existing bed was made from; pipelines/wheel.py does (BED/pipeline_bed.json) and
+#          makes it again when that differs.
 #
 # Conventions as run.sh: each run directory gets meshes/ (make_wheel.py), post/, log.liggghts,
 # screen.txt (stdout + stderr) and runtime.txt; LIGGGHTS runs as stdbuf -o0 under
