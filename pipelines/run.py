@@ -184,8 +184,10 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
     t0 = time.time()
     logf = rundir / "pipeline_sim.log"
     with open(logf, "w") as fh:
+        # errors="replace": an engine's error text can hold bytes that are not UTF-8 (LIGGGHTS
+        # cuts its messages mid-character), and the run's own error must still reach the user
         p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                             env=env, cwd=str(ROOT))
+                             errors="replace", env=env, cwd=str(ROOT))
         stop = threading.Event()
         beat = threading.Thread(target=_heartbeat, args=(stop, [sample_dir / "screen.txt",
                                                                 rundir / "screen.txt"], t0), daemon=True)

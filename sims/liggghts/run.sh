@@ -10,7 +10,8 @@
 #   OUT    run directory (default <repo>/runs/<TEST>_<SAMPLE>_<SIZE>, samples:
 #          <repo>/runs/samples/<sample>_<SIZE>); SAMPLES=dir overrides the samples folder
 #   NP     MPI ranks (default 1; >1 uses mpirun, root-safe)
-#   VARS   extra LIGGGHTS index-variable overrides, e.g. VARS="-var DUMPEVERY 400"
+#   VARS   extra LIGGGHTS index-variable overrides, e.g. VARS="-var DUMPEVERY 400"; a sample
+#          made on the way takes only "-var SEED n" from them (the packing's seed, a prime > 10000)
 #
 # A test first creates its sample if <samples>/<sample>_<SIZE>/sample.restart is missing.
 # Each run directory gets meshes/ (make_meshes.py), post/, log.liggghts, screen.txt and
@@ -73,7 +74,10 @@ case "$TEST" in
     SAMPLEDIR="$SAMPLES/${SAMPLE}_$SIZE"
     if [ ! -f "$SAMPLEDIR/sample.restart" ]; then
       echo "run.sh: sample $SAMPLEDIR missing, creating it"
-      VARS_SAVED="$VARS"; VARS=""; make_sample "$SAMPLE" "$SAMPLEDIR"; VARS="$VARS_SAVED"
+      # the sample takes only the packing's seed from VARS (the test's overrides are not its)
+      VARS_SAVED="$VARS"; VARS=""
+      [[ "$VARS_SAVED" =~ -var\ SEED\ ([0-9]+) ]] && VARS="-var SEED ${BASH_REMATCH[1]}"
+      make_sample "$SAMPLE" "$SAMPLEDIR"; VARS="$VARS_SAVED"
     fi
     SAMPLEDIR="$(cd "$SAMPLEDIR" && pwd)"
     OUT="${OUT:-$ROOT/runs/${TEST}_${SAMPLE}_$SIZE}"
