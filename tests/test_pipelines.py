@@ -550,3 +550,35 @@ def test_lattice_check_and_the_cubic_tests_wall_restitution():
     assert s["vars"].split() == ["-var", "E_REST_W", "1.0", "-var", "DUMPEVERY", "160"]
     assert "E_REST_W" not in sim_settings(TESTS["iso"], "small", 1, None)["vars"]
     assert "E_REST_W" not in sim_settings(TESTS["iso-cubic"], "small", 1, None, engine="yade")["vars"]
+
+
+@needs_liggghts
+def test_sample_takes_only_the_seed_from_vars(tmp_path):
+    """run.sh: the sample a test makes on the way takes ``-var SEED`` from VARS and none of the
+    test's other overrides, and another seed gives another packing (the spread over seeds)."""
+    import os
+    import subprocess
+    import sys
+
+    from pipelines.run import ROOT
+
+    env = dict(os.environ, SAMPLES=str(tmp_path / "samples"), PYTHON=sys.executable,
+               OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    run_sh = str(ROOT / "sims" / "liggghts" / "run.sh")
+    res = subprocess.run(["bash", run_sh, "iso", "SIZE=small", f"OUT={tmp_path / 'iso'}",
+                          "VARS=-var SEED 67867967 -var DUMPEVERY 160"],
+                         env=env, capture_output=True, text=True, errors="replace")
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    launches = [ln for ln in res.stdout.splitlines() if "liggghts -in" in ln]
+    sample = [ln for ln in launches if "in.sample_random" in ln]
+    test = [ln for ln in launches if "in.iso" in ln]
+    assert len(sample) == 1 and len(test) == 1
+    assert sample[0].rstrip().endswith("-var SEED 67867967") and "DUMPEVERY" not in sample[0]
+    assert "-var DUMPEVERY 160" in test[0]
+    res = subprocess.run(["bash", run_sh, "sample_random", "SIZE=small", f"OUT={tmp_path / 'default'}"],
+                         env=env, capture_output=True, text=True, errors="replace")
+    assert res.returncode == 0, res.stdout[-2000:]
+    a = np.loadtxt(tmp_path / "samples" / "random_small" / "sample.dump", skiprows=9)
+    b = np.loadtxt(tmp_path / "default" / "sample.dump", skiprows=9)
+    assert a.shape == b.shape                        # the same spheres (NPART), another packing
+    assert np.abs(a[:, 2:5] - b[:, 2:5]).max() > 1e-3
