@@ -242,7 +242,7 @@ def _run_engine(cmd, quiet, where):
         raise PipelineError(f"run_wheel.sh failed (rc {res.returncode}); see {where}/screen.txt\n{msg}")
     # the machine's load around the run: wall-clock times on a shared machine are upper bounds
     return {"wall_s": time.time() - t0, "cpus": os.cpu_count(), "load_average_start": load0,
-                 "load_average_end": os.getloadavg()[0]}
+            "load_average_end": os.getloadavg()[0]}
 
 
 def simulate(size, np_, rundir: Path, beddir: Path, vars_=None, force=False, force_bed=False,
@@ -571,10 +571,7 @@ def coarse_grain_run(setup: Setup, vtkdir: Path, force=False, quiet=False):
     marker = vtkdir / CG_MARKER
     res["cg_planes"] = 2 * len(res["records"])
     if res["new_frames"] == 0 and not force:
-        try:
-            prev = json.loads(marker.read_text())
-        except (OSError, ValueError):
-            prev = {}
+        prev = _read_marker(marker)
         return {**res, "cg_seconds": prev.get("seconds"), "cg_reused": True,
                 "cg_planes_computed": prev.get("planes_computed")}
     _write_json(marker, {"seconds": dt, "planes_computed": res["new_frames"]})
@@ -1272,8 +1269,7 @@ def run(size="full", np_=2, runs="runs", results="results", vars_=None, width_d=
     res = analyse(setup, cg)
     figs = make_figures(setup, cg, res, resdir) if figures else []
     ref = setup.ref
-    # the bed's own record of its run (a reused or adopted bed keeps it)
-    bed_runtime = sim.get("bed_runtime") or _read(beddir / "runtime.txt")
+    bed_runtime = _read(beddir / "runtime.txt")           # the bed's own record of its run
     area = (setup.x_hi - setup.x_lo) * (setup.y_hi - setup.y_lo)
     vol_p = float(np.sum(4.0 / 3.0 * np.pi * ref.radii**3))
     run_info = {
