@@ -341,6 +341,9 @@ PROMOTIONS = (
     ("S", "S_displacement", "S_instantaneous",
      "S_CG from displacement velocities over 2 dumps vs the walls' power over the same window"),
     # the thesis' strain definitions against the Lagrangian description (issue 11 item 5)
+    ("u_z_top", "u_z_top_averaged", "u_z_top_slab",
+     "u_z,CG at the top layer, averaged coordinates (kernel across x, y between the walls; "
+     "linear fit), vs the top wall's travel (probe, A.4.6)"),
     ("P_z", "P_z_corrected", "P_z_slab",
      "P_CG(z), walls' domain and renormalised sums, vs p_top + ρ g (z_top − z) (Eq. 15)"),
     ("P_t", "P_t_corrected", "P_t_slab",
@@ -667,6 +670,9 @@ def _gravity(ctx, s):
                         "u_ref": probe["travel"], "u_cg": u_cg, "abs_error": u_cg - probe["travel"],
                         "z_layer": z_layer, "reference": "top wall travel (probe)", **probe}
         prof_u = {"z": s.z, "cg": uz, "z_layer": z_layer, "u_ref": probe["travel"]}
+        if ctx.read_frames is not None:
+            _u_z_top_variants(ctx, s, m, prof_u, k, c, L, z_layer, probe)
+            promote(m)
     # consistency check, not a result: the same field against the mean displacement of the
     # top-layer particles it was built from
     fp = ctx.first_particles
@@ -691,6 +697,36 @@ def _gravity(ctx, s):
             "Pt": {"t": t, "cg": P_t_cg, "ana": P_t_ana, "z": z_p}, "uz": prof_u,
             "sigma": s.avg["sigma"], "eps": s.avg["eps"], "window": (None, None)}
     return m, info, plot
+
+
+def _u_z_top_variants(ctx, s, m, prof_u, k, c, L, z_layer, probe):
+    """u_z at the top layer from the near-wall corrected slab and from u_z(z) in averaged
+    coordinates (kernel across x, y between the walls; the walls' domain with the linear fit).
+
+    The plain kernel at the top layer also weighs the layers below it, which settled less, and
+    nothing above it (the wall): u_z there is biased towards the lower layers' settlement.  The
+    linear fit in the walls' domain is the boundary treatment of the iso u_x row."""
+    from . import nearwall
+
+    fr = next(iter(ctx.read_frames([int(s.step[k])])))
+    var = nearwall.profile_variants(fr, ctx.reference, ctx.kernel, ctx.grid, "displacement", 2, 2,
+                                    c, L, REGION_FRAC)
+    prof_u["variants"] = {}
+    for name in ("corrected", "averaged"):
+        v = var[name]
+        ok = np.isfinite(v["cg"])
+        if not ok.any():
+            continue
+        u_cg = float(np.interp(z_layer, v["coord"][ok], v["cg"][ok]))
+        e = M.rel_error(u_cg, probe["travel"])
+        se = v["stderr"]
+        m[f"u_z_top_{name}"] = {
+            "mean_abs": float(abs(e)), "std_abs": None, "bias": float(e), "n": 1,
+            "u_ref": probe["travel"], "u_cg": u_cg, "abs_error": u_cg - probe["travel"],
+            "stderr": (float(np.interp(z_layer, v["coord"][ok], np.asarray(se)[ok]))
+                       if se is not None else None),
+            "z_layer": z_layer, "reference": "top wall travel (probe)", **probe}
+        prof_u["variants"][name] = {"z": v["coord"], "cg": v["cg"]}
 
 
 def probe_travel(wl, step, rtol=1e-9):

@@ -147,6 +147,8 @@ QUANTITY_LABELS = {
     "eps_xx_lagrangian": "ε_xx (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
     "eps_yy_lagrangian": "ε_yy (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
     "eps_zz_lagrangian": "ε_zz (Lagrangian, sym ∂u/∂X) vs (L−L0)/L0: like with like",
+    "u_z_top_slab": "u_z,CG at the top layer on the slab, plain kernel (the thesis' field), vs the top wall's travel",
+    "u_z_top_corrected": "u_z at the top layer as u_z_top, near-wall corrected slab (domain walls, linear fit)",
     "P_z_slab": "P_CG(z) on the slab, plain kernel, vs Eq. (15)",
     "P_t_slab": "P_CG(z_probe) on the slab, plain kernel, vs Eq. (15) at the end",
     "tr_eps_as_thesis": "tr ε_CG (Eulerian) vs ΔV/V0, as the thesis compared them",
@@ -184,6 +186,7 @@ VARIANT_OF = {"u_x_corrected": "u_x", "v_x_corrected": "v_x", "u_x_averaged": "u
               "v_x_slab": "v_x", "tr_eps_rate_instantaneous": "tr_eps_rate",
               "S_instantaneous": "S", "P_z_slab": "P_z", "P_t_slab": "P_t",
               "tr_eps_as_thesis": "tr_eps", "rho_as_thesis": "rho", "rho_region": "rho",
-              "tr_eps_region": "tr_eps",
+              "tr_eps_region": "tr_eps", "u_z_top_slab": "u_z_top",
+              "u_z_top_corrected": "u_z_top", "u_z_top_averaged": "u_z_top",
               "eps_xx_as_thesis": "eps_xx",
               "eps_yy_as_thesis": "eps_yy", "eps_zz_as_thesis": "eps_zz"}

@@ -23,7 +23,8 @@ ROWS = {
             "tr_eps_rate_window", "S_window", "v_x_window",
             "tr_eps_rate_displacement", "S_displacement", "v_x_displacement",
             "tr_eps_eulerian", "tr_eps_rate_a42", "sigma_xx", "sigma_yy", "sigma_zz"],
-    "gravity": ["P_z", "P_t", "u_z_top", "sigma_zz_z", "P_z_slab", "P_t_slab"],
+    "gravity": ["P_z", "P_t", "u_z_top", "sigma_zz_z", "P_z_slab", "P_t_slab", "u_z_top_slab",
+                "u_z_top_corrected"],
     # (triax tr ε crosses zero, so its relative error is meaningless: metrics.json only;
     #  shear S: the wall power is tiny and S_CG is noise, metrics.json only)
     "triax": ["eps_xx", "eps_yy", "eps_zz", "eps_xx_sample", "eps_yy_sample", "eps_zz_sample",
@@ -373,6 +374,12 @@ def _details(spec, m, r):
                      f"with {u['force_N']:.3g} N): travel {u['u_ref']:.4g} m; CG u_z at the top layer "
                      f"(z = {u['z_layer']:.4f} m, one r̄ below the wall) {u['u_cg']:.4g} m (abs error "
                      f"{u['abs_error']:.3g} m, signed {100 * u['bias']:+.2f} %). Thesis (cubic): −5.5e-4 m, −2.1 %.")
+            us = m.get("u_z_top_slab")
+            if us and u.get("promoted_from"):
+                L.append(f"- that u_z is `{u['promoted_from']}` (averaged coordinates, the walls' "
+                         f"linear fit); the slab's plain kernel reads {us['u_cg']:.4g} m there "
+                         f"(signed {100 * us['bias']:+.2f} %): it also weighs the layers below, "
+                         "which settled less, and nothing above the wall (`u_z_top_slab`).")
         elif spec.thesis.get("u_z_top"):
             L.append("- the top wall did not act as a probe (it never moved, or is still moving at the "
                      "end): no `u_z_top`.")

@@ -444,6 +444,8 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
         ctx.kernel, ctx.reference = setup["kernel"], first
         ctx.read_frames_contacts = lambda steps: iter_run_frames(
             rundir, steps, setup.get("engine", "liggghts"), wl, dt=params["dt"])
+        ctx.read_frames = lambda steps: iter_run_frames(
+            rundir, steps, setup.get("engine", "liggghts"), wl, contacts=False, dt=params["dt"])
     if spec.kind in ("iso", "triax", "shear"):
         engine_ = setup.get("engine", "liggghts")
         ctx.read_frames = lambda steps: iter_run_frames(rundir, steps, engine_, wl, contacts=False,

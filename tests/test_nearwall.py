@@ -129,3 +129,40 @@ def test_promote_takes_the_region_rows_and_keeps_the_rest_beside():
     assert m["tr_eps_as_thesis"] == {"mean_abs": 0.037}
     assert m["tr_eps_lagrangian"] == {"mean_abs": 0.03}
     assert "rho_region" not in m and "tr_eps_region" not in m
+
+
+def test_u_z_top_from_averaged_coordinates_is_exact_where_the_slab_is_biased():
+    """Grav C's row: u_z at the top layer of a settled (linearly compressed in z) lattice.  The
+    plain slab kernel also weighs the layers below (they moved less) and nothing above the
+    wall, so it under-reads the top layer; averaged coordinates with the walls' linear fit read
+    the affine field exactly, and promote() puts that value in the row."""
+    from types import SimpleNamespace
+
+    from pipelines import analysis
+
+    n, a = 12, -0.02
+    fr, ref, hi = walled_lattice(n=n, A=np.diag([0.0, 0.0, a]), jitter=0.0)
+    k = Gaussian(1.5)
+    c0 = np.full(3, n / 2)
+    grid = cg.Grid.slab(c0, 0.75, n=24, thickness=3)
+    z_layer = hi[2] - 0.5 * (1 + a)                    # centres of the top layer
+    u_top = a * (n - 0.5)                              # their displacement: u = a Z0
+    ctx = SimpleNamespace(read_frames=lambda steps: iter([fr]), reference=ref, kernel=k, grid=grid)
+    s = SimpleNamespace(step=[0])
+    probe = {"travel": u_top, "z_wall": hi[2], "force_N": 1.0, "t_probe_start": 0.0}
+    # the slab's plain band profile at the layer, as _gravity's u_z_top_slab row has it
+    f = cg.coarse_grain(fr, grid, k, reference=ref, fields=["displacement"])
+    uz = analysis.band_profile(np.asarray(f["displacement"][:, 1, :, 2], float), 2, 0.5 * hi, hi,
+                               x=grid.axis(0), z=grid.axis(2))
+    ok = np.isfinite(uz)
+    plain = float(np.interp(z_layer, grid.axis(2)[ok], uz[ok]))
+    m = {"u_z_top": {"mean_abs": abs(plain / u_top - 1), "u_cg": plain}}
+    analysis._u_z_top_variants(ctx, s, m, {}, 0, 0.5 * hi, hi, z_layer, probe)
+    assert m["u_z_top"]["mean_abs"] > 0.02             # the plain kernel's cut at the wall
+    for name in ("averaged", "corrected"):
+        assert m[f"u_z_top_{name}"]["u_cg"] == pytest.approx(u_top, rel=1e-9), name
+        assert m[f"u_z_top_{name}"]["mean_abs"] < 1e-9
+    analysis.promote(m)
+    assert m["u_z_top"]["promoted_from"] == "u_z_top_averaged"
+    assert m["u_z_top"]["mean_abs"] < 1e-9 and m["u_z_top_slab"]["u_cg"] == plain
+    assert "averaged coordinates" in m["u_z_top"]["label"]

@@ -415,10 +415,13 @@ def test_gravity_cubic_smoke_probe_wall(work):
     mm = json.loads((res / "metrics.json").read_text())["metrics"]
     u = mm["u_z_top"]
     assert u["reference"] == "top wall travel (probe)"
-    # measured: travel −0.1745 mm, rests with 0.205 N (the weight is 82 N), CG −6.8 %
+    # measured: travel −0.1745 mm, rests with 0.205 N (the weight is 82 N)
     assert -3e-4 < u["u_ref"] < -1e-4 and 0 < u["force_N"] < 0.5
     assert u["t_probe_start"] == pytest.approx(0.6, abs=1e-3)
-    assert u["mean_abs"] < 0.1
+    # measured: averaged coordinates +0.09 %, the slab's plain kernel −6.8 % (it also weighs
+    # the layers below, which settled less); the row is the averaged one
+    assert u["promoted_from"] == "u_z_top_averaged" and abs(u["bias"]) < 0.01
+    assert mm["u_z_top_slab"]["bias"] < -0.04 and abs(mm["u_z_top_corrected"]["bias"]) < 0.01
     assert mm["sigma_zz_z"]["mean_abs"] < 0.075                # measured 5.0 %
     # the lattice carries no lateral stress: P = −σ_zz/3 is far from ρgh (physics, not CG)
     assert mm["P_z"]["mean_abs"] > 0.5
