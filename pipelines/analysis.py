@@ -371,9 +371,14 @@ PROMOTIONS = (
 
 
 def promote(m):
-    """Swap in the like-with-like values (see PROMOTIONS), in place."""
+    """Swap in the like-with-like values (see PROMOTIONS), in place.  The rate rows take the
+    velocities ``m["velocity_window"]["mode"]`` names where it names one and has the row."""
     done = set()
+    vmode = (m.get("velocity_window") or {}).get("mode")
     for row, new, old, label in PROMOTIONS:
+        if (vmode and new.endswith(("_window", "_displacement"))
+                and not new.endswith(f"_{vmode}") and f"{row}_{vmode}" in m):
+            continue
         if new in m and row in m and row not in done:     # the first listed variant wins
             m[old] = m[row]
             e = m.pop(new)
@@ -528,17 +533,35 @@ def _iso_windowed(ctx, s, m, prof, k_v, margin, t_from):
     use = M.window(t, t_from, ph["t_first_stop"], include_to=False)
     use[k_v] = True
     steps = [int(v) for v in s.step[use]]
+    # v_x profiles at the last two frames at full speed: each mode takes the last one whose
+    # window lies in the full-speed phase (a central window reaches past its frame)
+    pro = [int(s.step[k]) for k in (k_v - 1, k_v) if k >= 0 and use[k]]
     # the series' own contact stress where it was written (the same loop on the same frames:
     # the same bits), so the frames are read without their contacts
     have = all(st in s.contact_stress for st in steps)
     res = windowed.rate_series_modes(ctx.read_frames if have else ctx.read_frames_contacts,
                                      ctx.read_frames, steps, ctx.reference, ctx.kernel,
                                      ctx.grid, ctx.wall_log, REGION_FRAC,
-                                     profile_steps=[int(s.step[k_v])],
+                                     profile_steps=pro,
                                      all_steps=list(map(int, s.step)),
                                      contact_stress=s.contact_stress.get if have else None)
     for mode, (rs, vprof) in res.items():
         _iso_rates(ctx, s, m, prof, k_v, margin, t_from, ph, mode, rs, vprof)
+    # which velocities the rows take: the shortest window that covers the packing's rigid
+    # oscillation between the walls (its period from the wall log alone)
+    periods = windowed.oscillation_periods(ctx.wall_log, t_from, ph["t_first_stop"])
+    wins = {mode: float(np.median(rs["t_plus"] - rs["t_minus"])) for mode, (rs, _) in res.items()
+            if len(rs["t"])}
+    mode, T = windowed.choose_velocity(wins, periods)
+    m["velocity_window"] = {
+        "mode": mode, "period_s": T, "windows_s": wins,
+        "periods": {a: p["period_s"] for a, p in periods.items()},
+        "autocorrelation_peak": {a: p["peak"] for a, p in periods.items()},
+        "net_force_rms_N": {a: p["rms_N"] for a, p in periods.items()},
+        "wall_force_N": {a: p["mean_force_N"] for a, p in periods.items()},
+        "rule": "the shortest velocity window that covers the longest period of the packing's "
+                "rigid oscillation between the walls (net wall force autocorrelation, wall log); "
+                "none rings: the engine's window"}
 
 
 _RATE_NOTES = {
@@ -566,7 +589,13 @@ def _iso_rates(ctx, s, m, prof, k_v, margin, t_from, ph, mode, rs, vprof):
         m[f"{key}_{mode}"] = e
     s.avg["windowed" if mode == "displacement" else f"windowed_{mode}"] = {
         **rs, "ref_tr_eps_rate": W["tr_eps_rate"], "ref_S": W["S"]}
+    # the profile frame: the last one whose window lies in the full-speed phase (else k_v)
     k = k_v
+    for st_ in sorted(vprof, reverse=True):
+        w0, w1 = vprof[st_]["window"]
+        if w0 >= ph["t_full"] - 1e-9 and w1 <= t_end + 1e-9:
+            k = int(np.flatnonzero(np.asarray(s.step) == st_)[0])
+            break
     step = int(s.step[k])
     if step in vprof and "v_x" in prof:
         i = int(np.argmin(np.abs(rs["t"] - s.time[k])))
@@ -577,6 +606,16 @@ def _iso_rates(ctx, s, m, prof, k_v, margin, t_from, ph, mode, rs, vprof):
                                          PROFILE_THRESHOLD, ctx.mean_radius, s.time[k])
         st[mode]["window"] = vprof[step]["window"]
         st[mode]["window_s"] = float(vprof[step]["window"][1] - vprof[step]["window"][0])
+        # the packing's own mean v_x over the window (relative to the box centre's), against the
+        # profile's norm: a rigid motion of the sample the walls' affine field does not have
+        # (a diagnostic of the particles, not a reference)
+        vm = vprof[step].get("mean_velocity")
+        if vm is not None:
+            iv = st[mode]["interval"]
+            vnorm = float(np.max(np.abs(ana(np.asarray(iv, float)))))
+            st[mode]["sample_mean_v_x"] = float(vm[0] - vc[0])
+            st[mode]["sample_mean_v_x_rel"] = (float((vm[0] - vc[0]) / vnorm) if vnorm > 0
+                                               else None)
         m[f"v_x_{mode}"] = st[mode]
         prof["v_x"].setdefault("variants", {})[mode] = pl[mode]
 

@@ -276,6 +276,29 @@ def _details(spec, m, r):
                          f"settling released ({q['potential_released_J']:.4g} J)")
         if parts:
             L.append("- How quasi-static: " + "; ".join(parts) + " (`quasi_static` in metrics.json).")
+    vw = m.get("velocity_window")
+    if vw:
+        per = ", ".join(f"{a} {1e3 * v:.1f} ms" for a, v in vw["periods"].items() if v)
+        wins = ", ".join(f"{k} {1e3 * v:.0f} ms" for k, v in vw["windows_s"].items())
+        if vw.get("mode"):
+            L.append(f"- Which velocities the rate rows take: the packing rings between the walls "
+                     f"(net wall force autocorrelation, wall log: period {per}); a window shorter "
+                     f"than a period keeps part of that rigid motion in v. Windows: {wins}; the "
+                     f"rows take `{vw['mode']}` velocities, the shortest window covering "
+                     f"{1e3 * vw['period_s']:.1f} ms (`velocity_window` in metrics.json).")
+        else:
+            L.append(f"- Which velocities the rate rows take: no oscillation between the walls in "
+                     f"the wall log; windows {wins}; the rows take the engine's window.")
+        drift = [(k, m[k]) for k in ("v_x_window", "v_x_displacement", "v_x")
+                 if m.get(k, {}).get("sample_mean_v_x_rel") is not None]
+        if drift:
+            L.append("- The packing's own mean v_x over each window at its profile frame (relative "
+                     "to the box centre's, over the profile's norm; from the particles, a "
+                     "diagnostic): " + "; ".join(
+                         f"`{m[k].get('promoted_from', k)}` window [{e['window'][0]:.4g}, "
+                         f"{e['window'][1]:.4g}] s: {100 * e['sample_mean_v_x_rel']:+.1f} % "
+                         f"(profile signed error {100 * e['bias']:+.1f} %)"
+                         for k, e in drift) + ".")
     if m.get("sample"):
         from .sample import describe
 

@@ -31,6 +31,70 @@ def _window_mean(t_log, y, t0, t1):
     return np.trapezoid(y[m], t_log[m]) / (t_log[m][-1] - t_log[m][0])
 
 
+def oscillation_periods(wl, t_from, t_to, min_peak=0.2):
+    """The packing's rigid oscillation between each pair of walls, from the wall log alone.
+
+    The net force on the two walls of axis i, f_i = F_ilo + F_ihi (zero for a packing at rest
+    or deforming affinely between them), rings at the period T_i of the packing's mass on the
+    walls' contact springs.  T_i is the lag of the first maximum of f_i's autocorrelation over
+    [t_from, t_to] (linear trend removed) after it first turns negative; None where that
+    maximum is below ``min_peak`` (no oscillation to speak of) or the window is too short.
+    A velocity window shorter than T_i keeps up to half the oscillation's velocity; one of T_i
+    or more averages it out.
+
+    Returns {axis: {"period_s", "peak", "rms_N", "mean_force_N"}}."""
+    tl = np.asarray(wl["time"], float)
+    sel = (tl >= t_from) & (tl <= t_to)
+    out = {}
+    for ax in "xyz":
+        klo, khi = f"{ax}lo_f{ax}", f"{ax}hi_f{ax}"
+        if klo not in wl or khi not in wl or sel.sum() < 16:
+            out[ax] = {"period_s": None, "peak": None, "rms_N": None, "mean_force_N": None}
+            continue
+        lo, hi = np.asarray(wl[klo], float)[sel], np.asarray(wl[khi], float)[sel]
+        t = tl[sel]
+        f = lo + hi
+        f = f - np.polyval(np.polyfit(t, f, 1), t)
+        rms = float(f.std())
+        period, peak = None, None
+        if rms > 0:
+            ac = np.correlate(f, f, "full")[f.size - 1:]
+            ac = ac / ac[0]
+            half = ac[: f.size // 2]
+            neg = np.flatnonzero(half < 0)
+            if neg.size:
+                # the first positive lobe after the first dip: its peak is one period
+                back = neg[0] + np.flatnonzero(half[neg[0]:] > 0)
+                if back.size:
+                    i1 = int(back[0])
+                    again = i1 + np.flatnonzero(half[i1:] < 0)
+                    i2 = int(again[0]) if again.size else half.size
+                    i = i1 + int(np.argmax(half[i1:i2]))
+                    if i2 < half.size and half[i] >= min_peak:
+                        period, peak = float(np.mean(np.diff(t)) * i), float(half[i])
+        out[ax] = {"period_s": period, "peak": peak, "rms_N": rms,
+                   "mean_force_N": float(np.mean(0.5 * (hi - lo)))}
+    return out
+
+
+def choose_velocity(windows_s, periods):
+    """The velocity mode for the rows: the one whose window is the shortest that covers the
+    longest oscillation period (:func:`oscillation_periods`; the engine's own window first
+    among equals), or the longest window when none covers it.  Without a period (nothing
+    rings) there is nothing to choose by: (None, None), and the rows keep the engine's
+    window.  ``windows_s``: {mode: window length (s)}.  Returns (mode, period)."""
+    ok = {m: float(w) for m, w in windows_s.items() if w is not None and np.isfinite(w)}
+    T = [p["period_s"] for p in periods.values() if p.get("period_s")]
+    if not ok or not T:
+        return None, None
+    T = max(T)
+    order = lambda m: (ok[m], m != "window")                   # noqa: E731
+    cover = [m for m in ok if ok[m] >= T * (1 - 1e-9)]
+    if cover:
+        return min(cover, key=order), T
+    return max(ok, key=lambda m: (ok[m], m == "window")), T
+
+
 def window_references(wl, t, t_minus, t_plus):
     """Wall references averaged over [t₋, t₊] at the frame times t (arrays)."""
     tl = np.asarray(wl["time"], float)
@@ -124,7 +188,8 @@ def rate_series_modes(read_frames, read_particles, steps, reference, kernel, gri
                                    boundary="linear", stderr=True)
                 prof[int(fr.step)] = {"coord": g.axis(0), "cg": fa_["velocity"][:, 0, 0, 0],
                                       "stderr": fa_["velocity_stderr"][:, 0, 0, 0],
-                                      "window": [t_minus, t_plus]}
+                                      "window": [t_minus, t_plus],
+                                      "mean_velocity": fv.masses @ fv.velocities / fv.masses.sum()}
     if modes is None:                   # no frame: empty series of every requested mode
         res = {v: ({k: [] for k in ("t", "t_minus", "t_plus", "tr_eps_rate", "S")}, {})
                for v in velocities}

@@ -319,19 +319,36 @@ def test_iso_smoke(work):
     assert bd["plain_value"] == mm["u_x_slab"]["boundary_distance_r"]
     comp = {c["quantity"]: c for c in m["comparison"]}
     assert {"u_x_slab", "tr_eps_as_thesis", "tr_eps_rate_instantaneous"} <= set(comp)
-    assert "window-averaged velocities" in comp["tr_eps_rate"]["label"]
-    assert "(window 8 ms)" in comp["tr_eps_rate"]["label"]
-    # rates from the engine's window averages (fix ave/atom over the 160 steps = 8 ms before
-    # each dump; measured: tr ε̇ 23.4 %, S 22.7 %, v_x 47 %) and from displacement velocities
-    # over two dump intervals (16 ms; tr ε̇ 13 %, S 15 %, v_x 165 %), against 47 %, 45 %, 334 %
-    # from the dumped velocities on the slab
-    for key, old, b, bd in (("tr_eps_rate", "tr_eps_rate_instantaneous", 0.35, 0.2),
-                            ("S", "S_instantaneous", 0.34, 0.23), ("v_x", "v_x_slab", 0.7, 2.5)):
-        e, d = mm[key], mm[f"{key}_displacement"]
-        assert e["promoted_from"] == f"{key}_window", key
+    # the packing rings between the walls (measured: periods 7.6, 9.2, 7.6 ms in x, y, z from
+    # the wall log), longer than the engine's 8 ms window: the rows take the displacement
+    # velocities over two dump intervals (16 ms), the shortest window that covers it
+    vw = mm["velocity_window"]
+    assert vw["mode"] == "displacement" and 0.007 < vw["period_s"] < 0.012
+    assert vw["windows_s"] == pytest.approx({"window": 160 * 5e-5, "displacement": 2 * 160 * 5e-5})
+    assert "displacement velocities" in comp["tr_eps_rate"]["label"]
+    assert "(window 16 ms)" in comp["tr_eps_rate"]["label"]
+    # rates from displacement velocities (measured: tr ε̇ 13.0 %, S 15.2 %, v_x 20.5 %) and from
+    # the engine's window averages (fix ave/atom over the 160 steps = 8 ms before each dump;
+    # tr ε̇ 23.4 %, S 22.7 %, v_x 46.8 %), against 47 %, 45 %, 334 % from the dumped velocities
+    # on the slab
+    for key, old, b, bw in (("tr_eps_rate", "tr_eps_rate_instantaneous", 0.2, 0.35),
+                            ("S", "S_instantaneous", 0.23, 0.34), ("v_x", "v_x_slab", 0.35, 0.7)):
+        e, w = mm[key], mm[f"{key}_window"]
+        assert e["promoted_from"] == f"{key}_displacement", key
         assert e["n"] >= 5 and e["mean_abs"] < b and e["mean_abs"] < 0.6 * mm[old]["mean_abs"], key
-        assert d["n"] >= 5 and d["mean_abs"] < bd and d["mean_abs"] < 0.6 * mm[old]["mean_abs"], key
-        assert e["window_s"] == pytest.approx(160 * 5e-5) and d["window_s"] == pytest.approx(2 * 160 * 5e-5)
+        assert w["n"] >= 5 and w["mean_abs"] < bw and w["mean_abs"] < 0.6 * mm[old]["mean_abs"], key
+        assert w["window_s"] == pytest.approx(160 * 5e-5) and e["window_s"] == pytest.approx(2 * 160 * 5e-5)
+    # each v_x profile at the last frame whose window lies at full speed; the 8 ms window's
+    # signed error is mostly the packing's own mean v_x over it (measured +45.8 % and +41.0 %
+    # of the profile's norm; over 16 ms +1.1 % and +3.7 %)
+    t_stop = m["run"]["rate_window"][1]
+    for e in (mm["v_x"], mm["v_x_window"]):
+        assert e["window"][1] <= t_stop + 1e-9 and e["window"][0] < e["t"] <= e["window"][1]
+    assert mm["v_x"]["t"] < mm["v_x_window"]["t"]          # the central window reaches on
+    w = mm["v_x_window"]
+    assert w["sample_mean_v_x_rel"] > 0.2 and abs(w["bias"] - w["sample_mean_v_x_rel"]) < 0.1
+    assert abs(mm["v_x"]["sample_mean_v_x_rel"]) < 0.1
+    assert "the rows take `displacement` velocities" in (res / "report.md").read_text()
     # how quasi-static (measured: I up to 2.0e-3, KE up to 0.84 % of the walls' 46.9 J)
     q = mm["quasi_static"]
     assert 5e-4 < q["inertial_number_max"] < 5e-3 and q["inertial_number_median"] <= q["inertial_number_max"]
@@ -506,7 +523,10 @@ def test_iso_smoke_yade_beside_liggghts(work):
     np.testing.assert_allclose(f1.meta["window_velocities"],
                                (f1.positions - f0.positions) / (160 * 5e-5), rtol=0, atol=1e-12)
     assert Y.read_frame(post / "frame_0.npz").meta["velocity_window_s"] == 0.0
-    assert m["metrics"]["v_x"]["promoted_from"] == "v_x_window"
+    # YADE's packing rings too (measured: periods 6.8, 7.6, 8.4 ms), beyond the 8 ms window
+    vw = m["metrics"]["velocity_window"]
+    assert vw["mode"] == "displacement" and 0.006 < vw["period_s"] < 0.012
+    assert m["metrics"]["v_x"]["promoted_from"] == "v_x_displacement"
 
 
 def test_same_sample_needs_liggghts_sample(tmp_path):

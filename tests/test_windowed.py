@@ -85,6 +85,9 @@ def test_rate_series_recovers_the_affine_rate_under_velocity_noise():
     v_exact = A[0, 0] / (1 + 0.5 * A[0, 0]) * x
     assert np.abs(p["cg"][inside] - v_exact[inside]).max() < 1e-12          # linear fit, exact
     assert p["window"] == [0.0, 1.0]
+    # the packing's own mean velocity over the window (the report's rigid-motion diagnostic)
+    Vd = (frames[2].positions - frames[0].positions) / 1.0
+    np.testing.assert_allclose(p["mean_velocity"], ref.masses @ Vd / ref.masses.sum(), atol=1e-12)
     # the instantaneous (noise) velocities would give nothing like it
     f = cg.coarse_grain(frames[1], grid, Gaussian(1.5), fields=["strain_rate"])
     tr = np.trace(f["strain_rate"][8, 1, 8])
@@ -296,3 +299,68 @@ def test_rate_series_take_the_series_contact_stress():
     with pytest.raises(ValueError, match="step 1: no contact stress"):
         windowed.rate_series_modes(read_bare, read_bare, *args, all_steps=[0, 1, 2],
                                    contact_stress=lambda s: layer[s][:-1])
+
+
+def _ringing_log(T=0.0328, dt=4e-4, t_end=1.1, amp=450.0, noise=100.0, trend=50.0, seed=0):
+    """A wall log whose x walls feel a net force ringing at period T (plus noise and a drift),
+    y walls white noise only, z walls an exact balance."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(dt, t_end, dt)
+    F = 6e4 + 1e4 * t
+    net_x = amp * np.sin(2 * np.pi * t / T) * np.exp(-(t - 0.6) / 0.3) + rng.normal(0, noise, t.size)
+    log = {"time": t,
+           "xlo_fx": -F + 0.5 * (net_x + trend * t), "xhi_fx": F + 0.5 * (net_x + trend * t),
+           "ylo_fy": -F + rng.normal(0, noise, t.size), "yhi_fy": F + rng.normal(0, noise, t.size),
+           "zlo_fz": -F, "zhi_fz": F.copy()}
+    return log
+
+
+def test_oscillation_period_from_the_net_wall_force():
+    """The packing's rigid oscillation between the walls: its period from the wall log's net
+    force on each pair of walls; noise or an exact balance give none."""
+    T = 0.0328
+    per = windowed.oscillation_periods(_ringing_log(T=T), 0.6, 1.078)
+    # within 3 %: a decaying ringing's autocorrelation peaks a little off its period
+    assert per["x"]["period_s"] == pytest.approx(T, rel=0.03)
+    assert per["x"]["peak"] > 0.2 and per["x"]["mean_force_N"] == pytest.approx(6e4 + 1e4 * 0.84, rel=0.01)
+    assert per["y"]["period_s"] is None                                  # white noise: no lobe
+    assert per["z"]["period_s"] is None and per["z"]["rms_N"] == 0.0
+    assert windowed.oscillation_periods(_ringing_log(T=0.05), 0.6, 1.078)["x"]["period_s"] == \
+        pytest.approx(0.05, rel=0.03)
+    # a window too short to hold a lobe of the autocorrelation: nothing to say
+    assert windowed.oscillation_periods(_ringing_log(T=T), 0.6, 0.62)["x"]["period_s"] is None
+
+
+def test_choose_velocity_covers_the_longest_period():
+    per = lambda *T: {a: {"period_s": t} for a, t in zip("xyz", T)}     # noqa: E731
+    wins = {"window": 0.02, "displacement": 0.04}
+    assert windowed.choose_velocity(wins, per(0.0328, 0.0308, 0.0348)) == ("displacement", 0.0348)
+    assert windowed.choose_velocity(wins, per(0.015, None, 0.012)) == ("window", 0.015)
+    assert windowed.choose_velocity(wins, per(0.02, None, None)) == ("window", 0.02)   # equal: the engine's
+    assert windowed.choose_velocity(wins, per(0.09, None, None)) == ("displacement", 0.09)  # none covers
+    assert windowed.choose_velocity(wins, per(None, None, None)) == (None, None)
+    assert windowed.choose_velocity({"window": 0.04, "displacement": 0.04},
+                                    per(0.09, None, None)) == ("window", 0.09)
+
+
+def test_promote_takes_the_chosen_velocities():
+    from pipelines.analysis import promote
+
+    def rows():
+        return {"S": {"mean_abs": 0.2}, "S_window": {"mean_abs": 0.05, "window_s": 0.02},
+                "S_displacement": {"mean_abs": 0.08, "window_s": 0.04},
+                "v_x": {"mean_abs": 0.5}, "v_x_window": {"mean_abs": 0.1, "window_s": 0.02},
+                "v_x_displacement": {"mean_abs": 0.04, "window_s": 0.04}}
+    m = {**rows(), "velocity_window": {"mode": "displacement"}}
+    promote(m)
+    assert m["S"]["promoted_from"] == "S_displacement" and m["S"]["mean_abs"] == 0.08
+    assert "window 40 ms" in m["S"]["label"] and m["S_window"]["mean_abs"] == 0.05
+    assert m["v_x"]["promoted_from"] == "v_x_displacement" and m["v_x_slab"] == {"mean_abs": 0.5}
+    m = {**rows(), "velocity_window": {"mode": None}}                  # nothing rings
+    promote(m)
+    assert m["S"]["promoted_from"] == "S_window" and m["v_x"]["promoted_from"] == "v_x_window"
+    m = rows()
+    del m["S_displacement"]
+    m["velocity_window"] = {"mode": "displacement"}                      # the chosen one is missing
+    promote(m)
+    assert m["S"]["promoted_from"] == "S_window" and m["v_x"]["promoted_from"] == "v_x_displacement"
