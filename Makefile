@@ -17,7 +17,7 @@ export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
 .PHONY: help deb venv test coverage bench bench-boundary bench-scale bench-e2e iso-test iso-cubic-test gravity-test gravity-cubic-test \
-        triax-test shear-test all-tests wheel-test wheel-slip table1 clean
+        triax-test shear-test all-tests wheel-test wheel-slip packings table1 clean
 
 help:
 	@echo "make iso-test      isotropic compression test (i), end to end (SIZE=full|small)"
@@ -25,6 +25,7 @@ help:
 	@echo "make coverage      the tests under coverage; analysis, references, metrics >= 90 %"
 	@echo "make wheel-test    loaded, driven wheel on cohesive soil; fields under the wheel"
 	@echo "make wheel-slip    the wheel at SLIPS=0.05,0.1,0.2: sinkage, traction, torque against slip"
+	@echo "make packings      PACKING_TESTS=iso on other packings (SEEDS=...): Table 1's spread over packings"
 	@echo "make bench         field-loop benchmark (103 823 particles, 304 842 contacts, 50^3 grid)"
 	@echo "make bench-scale   frames/s on 1 and 2 Dask workers; 1x, 8x, 27x frame sizes"
 	@echo "make bench-e2e     cg fields end to end from text dumps: start-up, read, loops, write"
@@ -86,6 +87,20 @@ wheel-slip: deb venv
 	$(PY) -m pipelines.wheel --size $(SIZE) --np $(NP) --runs $(RUNS) --results $(RESULTS) --slips $(SLIPS)
 
 all-tests: iso-test iso-cubic-test gravity-test gravity-cubic-test triax-test shear-test
+	$(PY) -m pipelines.table1 --results $(RESULTS) --size $(SIZE)
+
+# Table 1's spread over packings: the random-sample tests again on other packings, each
+# inserted with its own seed (primes > 10000, none of the particle templates' 15485863,
+# 15485867, 32452843, 49979687), in $(RUNS)/packings/<seed> and $(RESULTS)/packings/<seed>
+SEEDS ?= 67867967 67867979
+PACKING_TESTS ?= iso
+packings: deb venv
+	@bad="$(filter-out iso gravity triax shear,$(PACKING_TESTS))"; if [ -n "$$bad" ]; then \
+	  echo "make packings: PACKING_TESTS takes random-sample tests (iso gravity triax shear), not: $$bad"; exit 2; fi
+	@for s in $(SEEDS); do for t in $(PACKING_TESTS); do \
+	  echo "packing $$s: $$t"; \
+	  $(PY) -m pipelines.run $$t --size $(SIZE) --np $(NP) --workers $(WORKERS) --vars "-var SEED $$s" \
+	        --runs $(RUNS)/packings/$$s --results $(RESULTS)/packings/$$s || exit $$?; done; done
 	$(PY) -m pipelines.table1 --results $(RESULTS) --size $(SIZE)
 
 # Table 1 of the thesis from whatever tests have been run (results/table1.md)

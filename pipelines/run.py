@@ -149,6 +149,17 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
         log.info("the LIGGGHTS sample %s is newer than its YADE conversion: converting again",
                  same_sample)
         sample_file.unlink()
+    # a packing asked for by its seed must be the one the sample folder holds: run.sh makes a
+    # missing sample with that seed, but keeps one that is there, whatever it was made with
+    want = re.search(r"-var\s+SEED\s+(\d+)", settings.get("vars") or "")
+    if want and engine == "liggghts" and sample_file.is_file():
+        from .sample import insertion_seed
+
+        have = insertion_seed(sample_dir)
+        if have is not None and have != int(want.group(1)):
+            raise PipelineError(f"{sample_dir}: its packing was inserted with seed {have}, not the "
+                                f"SEED {want.group(1)} the variables ask for: use another --runs "
+                                "folder for that packing, or remove this sample")
     if marker.is_file() and not force:
         try:
             done = json.loads(marker.read_text())

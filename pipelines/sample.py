@@ -77,10 +77,24 @@ def statistics(radii, box_lengths, sample_dir=None, target=P0, tolerance=TOLERAN
         m = re.search(r"^SAMPLE time step (\S+) s", text, re.M)
         if m:
             out["time_step_s"] = float(m.group(1))
+    seed = insertion_seed(sd)
+    if seed is not None:
+        out["insertion_seed"] = seed
     secs = runtime_seconds(read_text(sd / "runtime.txt"))
     if secs is not None:
         out["creation_wall_clock_s"] = secs
     return out
+
+
+def insertion_seed(sample_dir):
+    """The seed the packing's spheres were inserted with (LIGGGHTS: the expanded ``fix
+    insert/pack ... seed N`` line of the sample's ``log.liggghts``), or None."""
+    log = Path(sample_dir) / "log.liggghts"
+    if not log.is_file():
+        return None
+    seeds = re.findall(r"^fix\s+\S+\s+\S+\s+insert/\w+\s+seed\s+(\d+)\b",
+                       log.read_text(errors="replace"), re.M)
+    return int(seeds[-1]) if seeds else None
 
 
 def describe(s: dict) -> str:
@@ -96,6 +110,8 @@ def describe(s: dict) -> str:
         t += f"; {s['steps']} steps"
         if "time_step_s" in s:
             t += f" of {s['time_step_s']:g} s"
+    if "insertion_seed" in s:
+        t += f"; inserted with seed {s['insertion_seed']}"
     if "creation_wall_clock_s" in s:
         t += f"; made in {s['creation_wall_clock_s']:.0f} s"
     return t + " (`sample` in metrics.json)."

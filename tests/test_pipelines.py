@@ -605,3 +605,15 @@ def test_sample_takes_only_the_seed_from_vars(tmp_path):
     b = np.loadtxt(tmp_path / "default" / "sample.dump", skiprows=9)
     assert a.shape == b.shape                        # the same spheres (NPART), another packing
     assert np.abs(a[:, 2:5] - b[:, 2:5]).max() > 1e-3
+    # the packing's seed is read back from the sample's own log and goes into metrics.json
+    from pipelines.run import TESTS, PipelineError, simulate
+    from pipelines.sample import insertion_seed, statistics
+    assert insertion_seed(tmp_path / "samples" / "random_small") == 67867967
+    assert insertion_seed(tmp_path / "default") == 86028121            # in.sample_random's default
+    assert statistics([0.01], [1, 1, 1], tmp_path / "default")["insertion_seed"] == 86028121
+    # a sample folder made with one seed is not used for another: one line naming it
+    with pytest.raises(PipelineError, match=r"random_small: its packing was inserted with seed "
+                                            r"67867967, not the SEED 49979693"):
+        simulate(TESTS["iso"], "small", 1, tmp_path / "iso2", tmp_path / "samples",
+                 vars_="-var SEED 49979693")
+    assert not (tmp_path / "iso2").exists()
