@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -29,6 +30,30 @@ EXTRA_ROWS = ("P", "sigma_zz_z", "u_x_z")
 
 class Table1Error(RuntimeError):
     pass
+
+
+def _seed(d):
+    return ((d or {}).get("metrics", {}).get("sample") or {}).get("insertion_seed")
+
+
+def packing_runs(results: Path, name, size="full"):
+    """{seed folder: metrics} of test ``name`` (LIGGGHTS) on the other packings,
+    ``<results>/packings/<seed>/<test>/metrics.json`` (``make packings``)."""
+    out = {}
+    for d in sorted((Path(results) / "packings").glob("*")):
+        p = result_dir(d, name, size, "liggghts") / "metrics.json"
+        if not p.is_file():
+            continue
+        try:
+            m = json.loads(p.read_text())
+        except ValueError as e:
+            raise Table1Error(f"{p}: not valid JSON ({e})") from None
+        seed = _seed(m)
+        if seed is not None and str(seed) != d.name:
+            raise Table1Error(f"{p}: its packing was inserted with seed {seed}, but it lies in "
+                              f"the folder of packing {d.name}")
+        out[d.name] = (p, m)
+    return out
 
 
 def collect(results: Path, size="full"):
@@ -54,6 +79,19 @@ def collect(results: Path, size="full"):
         if not data:
             missing.append(name)
             continue
+        others = packing_runs(results, name, size) if "liggghts" in data else {}
+        main_seed = _seed(data.get("liggghts"))
+        if others and main_seed is not None and str(main_seed) in others:
+            raise Table1Error(f"{others[str(main_seed)][0]}: the packing of the table's own run "
+                              f"({result_dir(results, name, size, 'liggghts')}), seed {main_seed}, "
+                              "again: the spread over packings would count it twice")
+        for seed, (p, m) in others.items():
+            r = m.get("run", {})
+            runs.append({"test": name, "engine": "liggghts", "path": str(p), "packing": seed,
+                         "commit": (r.get("code") or {}).get("commit"),
+                         "dirty": (r.get("code") or {}).get("dirty"),
+                         "simulated": (r.get("simulation") or {}).get("finished"),
+                         "analysed": r.get("analysed")})
         for key in ROWS[spec.kind]:
             th = thesis_entry(spec, key)
             vals = {e: headline(d.get("metrics", {}).get(key)) for e, d in data.items()}
@@ -83,7 +121,30 @@ def collect(results: Path, size="full"):
                          **{f"{e}_verdict": verdict(v[0], th_mean, v[1], th_sd) for e, v in vals.items()},
                          "verdict": verdict(lig[0], th_mean, lig[1], th_sd),
                          "n_particles": {e: d.get("run", {}).get("n_particles") for e, d in data.items()}})
+            if others and lig[0] is not None:
+                rows[-1]["packings"] = _over_packings(key, lig, main_seed, others, th_mean, th_sd)
     return rows, missing, runs
+
+
+def _over_packings(key, lig, main_seed, others, th_mean, th_sd):
+    """The row over the table's packing and the others: each packing's (mean, std), their
+    mean, the spread (sample standard deviation of the packings' means) and the verdict of the
+    mean (with the mean of the runs' own standard deviations, as the table's verdict)."""
+    vals = [{"seed": None if main_seed is None else str(main_seed), "table": True,
+             "mean": lig[0], "std": lig[1]}]
+    for seed, (_, m) in others.items():
+        mean, sd = headline(m.get("metrics", {}).get(key))
+        if mean is not None:
+            vals.append({"seed": seed, "table": False, "mean": mean, "std": sd})
+    means = [v["mean"] for v in vals]
+    sds = [v["std"] for v in vals if v["std"] is not None]
+    mu = sum(means) / len(means)
+    spread = (math.sqrt(sum((x - mu) ** 2 for x in means) / (len(means) - 1))
+              if len(means) > 1 else None)
+    sd = sum(sds) / len(sds) if sds else None
+    return {"values": vals, "n": len(vals), "mean": mu, "spread": spread,
+            "min": min(means), "max": max(means), "std": sd,
+            "verdict": verdict(mu, th_mean, sd, th_sd)}
 
 
 def _region_extras(e):
@@ -145,6 +206,61 @@ def count_halved(rows, prefix="liggghts"):
     return k, n
 
 
+def over_packings(rows):
+    """The rows on the mean over packings: each row's packing mean and its verdict where it
+    has other packings, its one run's where not.  None when no row has other packings."""
+    if not any(r.get("packings") for r in rows):
+        return None
+    out = []
+    for r in rows:
+        pk = r.get("packings")
+        if pk:
+            out.append({**r, "liggghts_mean": pk["mean"], "liggghts_std": pk["std"],
+                        "verdict": pk["verdict"]})
+        else:
+            out.append(r)
+    return out
+
+
+def packing_lines(rows):
+    """The spread over packings: one table of the rows that have other packings."""
+    # the counted rows (a row's variants are in table1.json)
+    pr = [r for r in rows if r.get("packings") and r["quantity"] not in VARIANT_OF]
+    if not pr:
+        return []
+    seeds = []
+    for r in pr:
+        for v in r["packings"]["values"]:
+            if not v["table"] and v["seed"] not in seeds:
+                seeds.append(v["seed"])
+    table_seeds = sorted({str(v["seed"]) for r in pr for v in r["packings"]["values"] if v["table"]})
+    seeds.sort()
+    fmt = lambda r, x: (f"{x:.2f} r̄" if r["quantity"] == "boundary_distance_r"   # noqa: E731
+                        else f"{100 * x:.1f} %")
+    L = ["", f"Over packings (LIGGGHTS, `make packings`: the same test on packings inserted with "
+         f"other seeds; the table's own packing, seed {', '.join(table_seeds)}, first). Spread: "
+         "the standard deviation of the packings' means; the rows' variants are in "
+         "`table1.json`.", "",
+         "| test | quantity | the table's | " + " | ".join(f"seed {s}" for s in seeds)
+         + " | mean ± spread | thesis | mean vs thesis |",
+         "|---|---|---|" + "---|" * len(seeds) + "---|---|---|"]
+    for r in pr:
+        pk = r["packings"]
+        by = {v["seed"]: v for v in pk["values"] if not v["table"]}
+        tab = next(v for v in pk["values"] if v["table"])
+        cells = [fmt(r, by[s]["mean"]) if s in by else "—" for s in seeds]
+        spread = f" ± {fmt(r, pk['spread'])}" if pk["spread"] is not None else ""
+        L.append(f"| {r['column']} | `{r['quantity']}` | {fmt(r, tab['mean'])} | "
+                 + " | ".join(cells) + f" | {fmt(r, pk['mean'])}{spread} | "
+                 f"{_cell(r, 'thesis')} | {pk['verdict']} |")
+    op = over_packings(rows)
+    n, half = count_verdicts(op), count_halved(op)
+    L += ["", "On the mean over packings (rows without other packings: their one run): "
+          + ", ".join(f"{n[v]} {v}" for v in VERDICTS)
+          + f"; {half[0]} of {half[1]} at or below half the thesis' error."]
+    return L
+
+
 def render(rows, missing, size, runs=(), heading=True):
     n = count_verdicts(rows)
     half = count_halved(rows)
@@ -168,6 +284,7 @@ def render(rows, missing, size, runs=(), heading=True):
     if other:
         L += ["", "¹ That engine's run measured the row another way than the label says (older "
               "dumps without what the label's variant needs): " + ", ".join(other) + "."]
+    L += packing_lines(rows)
     reg = region_lines(rows)
     if reg:
         L += ["", "Like with like in region (exact densities of the middle of the box): "
@@ -195,7 +312,12 @@ def write(results="results", size="full", readme=None):
     with atomic_path(results / f"{stem}.json") as tmp:
         Path(tmp).write_text(json.dumps({"size": size, "rows": rows, "missing": missing, "runs": runs,
                                          "verdicts": count_verdicts(rows),
-                                         "halved": list(count_halved(rows))}, indent=2) + "\n")
+                                         "halved": list(count_halved(rows)),
+                                         **({"over_packings": {
+                                             "verdicts": count_verdicts(op),
+                                             "halved": list(count_halved(op))}}
+                                            if (op := over_packings(rows)) else {})},
+                                        indent=2) + "\n")
     with atomic_path(results / f"{stem}.md") as tmp:
         Path(tmp).write_text(render(rows, missing, size, runs))
     if readme is not None:

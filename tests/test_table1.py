@@ -196,3 +196,65 @@ def test_region_rows_carry_what_says_why():
     assert lines[0] == ("Iso, R `rho`, liggghts: signed -0.07 %; the exact bulk density is +2.54 % "
                         "above M/V; against the slab's central region 0.31 % (signed +0.31 %)")
     assert len(lines) == 2 and lines[1].startswith("Iso, R `rho`, yade")
+
+
+def _packing(res, seed, m, test="iso"):
+    _metrics(result_dir(res / "packings" / str(seed), test, "full"),
+             {**m, "sample": {"insertion_seed": seed}})
+
+
+def test_table1_over_packings_mean_spread_and_counts(tmp_path):
+    """make packings: the same test on other packings; Table 1 gives each packing's error, their
+    mean and spread, and the verdicts and the halved count on the means."""
+    _metrics(result_dir(tmp_path, "iso", "full"),
+             {"P": {"mean_abs": 0.050, "std_abs": 0.01}, "v_x": {"mean_abs": 0.105, "std_abs": 0.05},
+              "rho": {"mean_abs": 0.0, "std_abs": 0.0}, "v_x_window": {"mean_abs": 0.2, "std_abs": 0.1},
+              "sample": {"insertion_seed": 86028121}})
+    _packing(tmp_path, 67867967, {"P": {"mean_abs": 0.006, "std_abs": 0.01},
+                                  "v_x": {"mean_abs": 0.020, "std_abs": 0.03},
+                                  "v_x_window": {"mean_abs": 0.1, "std_abs": 0.1}})
+    _packing(tmp_path, 67867979, {"P": {"mean_abs": 0.020, "std_abs": 0.02},
+                                  "v_x": {"mean_abs": 0.035, "std_abs": 0.04}})
+    _packing(tmp_path, 49979693, {"P": {"mean_abs": 0.3}}, test="triax")   # a test with no main run
+    text = table1.write(tmp_path, "full").read_text()
+    data = json.loads((tmp_path / "table1.json").read_text())
+    rows = {r["quantity"]: r for r in data["rows"] if r["test"] == "iso"}
+    pk = rows["P"]["packings"]
+    assert [v["seed"] for v in pk["values"]] == ["86028121", "67867967", "67867979"]
+    assert pk["values"][0]["table"] and pk["n"] == 3
+    assert pk["mean"] == pytest.approx((0.05 + 0.006 + 0.02) / 3, rel=1e-12)
+    assert pk["spread"] == pytest.approx(float(__import__("numpy").std([0.05, 0.006, 0.02], ddof=1)), rel=1e-12)
+    assert pk["std"] == pytest.approx((0.01 + 0.01 + 0.02) / 3, rel=1e-12)
+    assert (pk["min"], pk["max"]) == (0.006, 0.05)
+    assert rows["v_x_window"]["packings"]["n"] == 2                 # where the packing has it
+    # the table's own column stays the table's run; the means have their own verdicts and count
+    assert rows["P"]["liggghts_mean"] == 0.05 and rows["P"]["verdict"] == "better"
+    assert rows["v_x"]["verdict"] == "within spread"
+    assert rows["v_x"]["packings"]["mean"] == pytest.approx(0.16 / 3, rel=1e-12)
+    assert rows["v_x"]["packings"]["verdict"] == "within spread"     # 5.3 % vs 12 % ± 8 %
+    assert data["halved"] == [1, 3]                      # ρ only: P 5.0 % > 4.25 %, v_x 10.5 % > 6 %
+    assert data["over_packings"]["halved"] == [3, 3]     # P 2.5 %, v_x 5.3 %; ρ its one run
+    assert data["over_packings"]["verdicts"] == {"better": 2, "within spread": 1, "worse": 0}
+    line = next(ln for ln in text.splitlines() if ln.startswith("| Iso, R | `P` |") and "seed" not in ln
+                and ln.count("|") == 9)
+    assert "5.0 % | 0.6 % | 2.0 % | 2.5 % ± 2.2 % | 8.5 % ± 2.5 % | better |" in line
+    assert "the table's own packing, seed 86028121, first" in text
+    assert "`v_x_window`" not in text.split("Over packings")[1].split("On the mean")[0]  # variants: JSON
+    assert "3 of 3 at or below half the thesis' error" in text.split("On the mean over packings")[1]
+    assert sum(r.get("packing") is not None for r in data["runs"]) == 2   # triax: no main run, not read
+
+
+def test_table1_packings_refuse_a_misfiled_or_repeated_packing(tmp_path):
+    _metrics(result_dir(tmp_path, "iso", "full"), {"P": {"mean_abs": 0.05, "std_abs": 0.01},
+                                                   "sample": {"insertion_seed": 86028121}})
+    d = result_dir(tmp_path / "packings" / "67867967", "iso", "full")
+    _metrics(d, {"P": {"mean_abs": 0.01}, "sample": {"insertion_seed": 67867979}})
+    with pytest.raises(table1.Table1Error, match=r"67867967/iso/metrics.json: its packing was "
+                                                  r"inserted with seed 67867979"):
+        table1.write(tmp_path, "full")
+    _metrics(d, {"P": {"mean_abs": 0.01}, "sample": {"insertion_seed": 67867967}})
+    _packing(tmp_path, 86028121, {"P": {"mean_abs": 0.05}})
+    with pytest.raises(table1.Table1Error, match=r"86028121/iso/metrics.json: the packing of the "
+                                                  r"table's own run .* again"):
+        table1.write(tmp_path, "full")
+    assert not (tmp_path / "table1.md").exists()
