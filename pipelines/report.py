@@ -235,6 +235,7 @@ def render(spec, data):
         L.append("**Worse than the thesis:** " + "; ".join(
             f"`{c['quantity']}` ({_fmt(c['ours_mean'], c['quantity'] != 'boundary_distance_r')} vs "
             f"{_fmt(c['thesis_mean'], c['quantity'] != 'boundary_distance_r')})" for c in worse) + ".")
+        L.extend(_why_worse(worse, m))
     else:
         L.append("**Worse than the thesis:** none of the quantities with a thesis number.")
     if better:
@@ -256,6 +257,32 @@ def render(spec, data):
         L.append("")
     L.extend(_caveats(spec, size, r, eng))
     return "\n".join(L) + "\n"
+
+
+def _why_worse(worse, m):
+    """For the losing rows that measure a quantity another way (config.VARIANT_OF): the
+    quantity's own row beside it, and where the variant is a slab profile of the dumped
+    velocities, the same velocities in averaged coordinates, so that the run itself shows
+    which of the two (the velocities or the slab) makes the loss."""
+    L = []
+    for c in worse:
+        q = c["quantity"]
+        base = VARIANT_OF.get(q)
+        own = m.get(base) if base else None
+        if not isinstance(own, dict) or own.get("mean_abs") is None:
+            continue
+        txt = (f"- `{q}` measures `{base}` another way ({QUANTITY_LABELS.get(q, q)}); the row "
+               f"`{base}` itself ({own.get('label') or QUANTITY_LABELS.get(base, base)}) is "
+               f"{_fmt(own['mean_abs'])}")
+        alt = m.get(f"{base}_averaged")
+        if q.endswith(("_slab", "_corrected")) and isinstance(alt, dict) and alt.get("mean_abs") is not None:
+            slab = alt["mean_abs"] < 0.5 * c["ours_mean"]
+            txt += (f"; the same dumped velocities in averaged coordinates (`{base}_averaged`) give "
+                    f"{_fmt(alt['mean_abs'])}, so "
+                    + ("the slab's thin central band, more than the velocities, makes the loss"
+                       if slab else "the dumped velocities, more than the slab, make the loss"))
+        L.append(txt + ".")
+    return ([""] + L) if L else []
 
 
 def _details(spec, m, r):

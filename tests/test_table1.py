@@ -258,3 +258,21 @@ def test_table1_packings_refuse_a_misfiled_or_repeated_packing(tmp_path):
                                                   r"table's own run .* again"):
         table1.write(tmp_path, "full")
     assert not (tmp_path / "table1.md").exists()
+
+
+def test_report_says_why_a_variant_row_loses_from_the_run_itself():
+    from pipelines.report import _why_worse
+
+    m = {"v_x": {"mean_abs": 0.044, "label": "v_x, averaged"}, "v_x_averaged": {"mean_abs": 0.091},
+         "tr_eps_rate": {"mean_abs": 0.087}}
+    worse = [{"quantity": "v_x_slab", "ours_mean": 0.525},
+             {"quantity": "tr_eps_rate_instantaneous", "ours_mean": 0.254},
+             {"quantity": "P", "ours_mean": 0.3}]                      # not a variant: no line
+    L = _why_worse(worse, m)
+    assert len(L) == 3 and L[0] == ""
+    assert "`v_x_slab` measures `v_x` another way" in L[1] and "is 4.4 %" in L[1]
+    assert "(`v_x_averaged`) give 9.1 %, so the slab's thin central band" in L[1]
+    assert "`tr_eps_rate` itself" in L[2] and "8.7 %" in L[2] and "averaged coordinates" not in L[2]
+    m["v_x_averaged"]["mean_abs"] = 0.4                                # the velocities lose it
+    assert "the dumped velocities, more than the slab, make the loss" in _why_worse(worse[:1], m)[1]
+    assert _why_worse([{"quantity": "v_x_slab", "ours_mean": 0.5}], {}) == []
