@@ -471,6 +471,13 @@ def _caveats(spec, size, r, engine="liggghts"):
              "The thesis' tr ε̇ (A.4.2) was a piecewise fit; it is reported too (`tr_eps_rate_a42`).")
     L.append("- Stress kernel: the exact Gaussian line integral of Eq. (9) for every contact (the thesis "
              "used a Heaviside cube of side 2L for the stress); the kinetic stress is included in σ.")
+    ad = (r.get("simulation") or {}).get("adopted")
+    if ad:
+        L.append(f"- **Adopted simulation**: the run was taken as it is on {ad['at'][:10]} "
+                 "(`--adopt-sim`): its engine inputs were "
+                 + ("not recorded when it ran" if not ad.get("inputs_before") else
+                    "recorded with other hashes") + "; the hashes of today's inputs stand in "
+                 "its marker (`run.simulation.adopted` in metrics.json).")
     if size == "small":
         L.append(f"- **Small size**: the sample is only ≈ 6 mean diameters wide, so R = {r['kernel_width_d']:g} d "
                  "(not 1.5 d) and every quantity is closer to the walls (in units of R) than in the "

@@ -43,7 +43,7 @@ import numpy as np
 
 from cg.driver import FrameAnalysis
 
-from . import simparams
+from . import inputs, simparams
 from .config import DUMPEVERY_FULL, N_VOXELS, TESTS, THICKNESS, WIDTH_D
 from .jsonio import code_version, read_text as _read, write_json as _write_json
 
@@ -121,9 +121,18 @@ def sim_settings(spec, size, np_, vars_, engine="liggghts"):
             "np": int(np_), "vars": v}
 
 
+def _without_inputs(settings):
+    return {k: v for k, v in (settings or {}).items() if k != "inputs"}
+
+
 def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=False, timeout=None,
-             engine="liggghts", same_sample=None):
-    """Run the engine's test unless ``rundir`` holds a finished run with the same settings.
+             engine="liggghts", same_sample=None, adopt=False):
+    """Run the engine's test unless ``rundir`` holds a finished run with the same settings
+    (engine, sizes, ranks, variables and the SHA-256 of the engine inputs, pipelines.inputs).
+
+    ``adopt``: a finished run whose settings differ only in its inputs' hashes (a run made
+    before they were recorded, or with inputs known to be equivalent) is taken as it is; its
+    marker records the adoption and the hashes it held before, and the report says so.
 
     ``same_sample`` (YADE, random-sample tests): the LIGGGHTS sample directory whose packing
     YADE starts from (converted by sims/yade/sample_liggghts.py), for a like-for-like
@@ -142,6 +151,7 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
         settings["sample"] = "liggghts"
         settings["sample_source"] = str(same_sample)
     marker = rundir / SIM_MARKER
+    settings["inputs"] = inputs.test_inputs(spec.sim, size, engine, same_sample is not None)
     sample_dir = samples / f"{sample_name}_{size}"
     sample_file = sample_dir / eng.sample_file
     if same_sample is not None and sample_file.is_file() and \
@@ -166,11 +176,30 @@ def simulate(spec, size, np_, rundir: Path, samples: Path, vars_=None, force=Fal
         except ValueError:
             done = {}
         unchanged = done.get("sample_stamp") == _stamp(sample_file)
-        if done.get("settings") == settings and unchanged and (rundir / "post" / "walls.txt").is_file():
+        complete = unchanged and (rundir / "post" / "walls.txt").is_file()
+        if done.get("settings") == settings and complete:
             log.info("simulation: %s is complete (%s), skipping", rundir, marker.name)
             return {**done, "reused": True}
-        log.info("simulation: %s has a different or broken run%s, rerunning", rundir,
-                 "" if unchanged else " (the sample changed)")
+        before = (done.get("settings") or {}).get("inputs") or {}
+        only_inputs = complete and _without_inputs(done.get("settings")) == _without_inputs(settings)
+        if only_inputs and adopt:
+            log.warning("simulation: %s adopted (--adopt-sim): its engine inputs were %s; "
+                        "recorded as today's", rundir,
+                        "not recorded" if not before else "others")
+            done = {**done, "settings": settings,
+                    "adopted": {"at": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                                "inputs_before": before or None,
+                                "code": code_version()}}
+            _write_json(marker, done)
+            return {**done, "reused": True}
+        if only_inputs:
+            changed = sorted(k for k in settings["inputs"] if before.get(k) != settings["inputs"][k])
+            log.info("simulation: %s was made from other engine inputs (%s), rerunning (a run "
+                     "known to be the same: --adopt-sim)", rundir,
+                     ", ".join(changed) if before else "not recorded")
+        else:
+            log.info("simulation: %s has a different or broken run%s, rerunning", rundir,
+                     "" if unchanged else " (the sample changed)")
     if shutil.which(os.environ.get(eng.exe_env, eng.exe)) is None:
         raise PipelineError(f"{eng.label} ('{eng.exe}') is not on PATH: run 'make deb' (Debian "
                             f"package {eng.exe}) or set {eng.exe_env}=/path/to/{eng.exe}")
@@ -580,7 +609,7 @@ def _select_times(spec, ctx, times):
 # ---------------------------------------------------------------------------------------------
 def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="results", vars_=None,
         width_d=None, force_sim=False, force_cg=False, quiet=False, timeout=None, figures=True,
-        workers=1, scheduler=None, same_sample=False, readme=None):
+        workers=1, scheduler=None, same_sample=False, readme=None, adopt_sim=False):
     """One thesis test end to end.  With ``readme`` (the main job, ``make iso-test``), a run
     that made its sample and simulation afresh rewrites the README's ``<test>-time`` block
     with its measured times (:func:`time_block`)."""
@@ -615,7 +644,8 @@ def run(name, size="full", engine="liggghts", np_=2, runs="runs", results="resul
     t_all = time.perf_counter()
     timings = {}
     t0 = time.perf_counter()
-    sim_info = simulate(spec, size, np_, rundir, samples, vars_, force_sim, timeout, engine, src)
+    sim_info = simulate(spec, size, np_, rundir, samples, vars_, force_sim, timeout, engine, src,
+                        adopt=adopt_sim)
     timings["simulation_s"] = round(time.perf_counter() - t0, 1)
     timings["simulation_wall_clock_s"] = sim_info.get("wall_clock_s")
     setup = cg_setup(rundir, size, width_d, engine)
@@ -716,6 +746,9 @@ def make_parser():
     ap.add_argument("--same-sample", action="store_true",
                     help="YADE: start from the LIGGGHTS sample's packing (converted), not a YADE sample")
     ap.add_argument("--force-sim", action="store_true", help="rerun the simulation")
+    ap.add_argument("--adopt-sim", action="store_true",
+                    help="take a finished simulation whose settings differ only in the engine "
+                         "inputs' hashes (made before they were recorded); the report says so")
     ap.add_argument("--force-cg", action="store_true", help="redo every CG frame")
     ap.add_argument("--no-figures", action="store_true", help="metrics and report only")
     ap.add_argument("-q", "--quiet", action="store_true", help="warnings only, no progress bars")
@@ -732,7 +765,7 @@ def main(argv=None):
     try:
         run(a.test, a.size, a.engine, a.np, a.runs, a.results, a.vars, a.width_d, a.force_sim,
             a.force_cg, a.quiet, a.timeout, not a.no_figures, a.workers, a.scheduler,
-            a.same_sample, a.readme)
+            a.same_sample, a.readme, a.adopt_sim)
     except PipelineError as e:
         print(f"pipelines.run: error: {e}", file=sys.stderr)
         return 2

@@ -51,6 +51,7 @@ from cg.driver import FrameAnalysis
 from . import simparams
 from .jsonio import clean as _clean, code_version, commit_label, read_text as _read, write_json as _write_json
 from .jsonio import runtime_seconds as _seconds
+from .inputs import definitions_hash, hashes
 from .run import PipelineError
 
 log = logging.getLogger("pipelines.wheel")
@@ -143,12 +144,6 @@ WHEEL_INPUTS = ("in.wheel", "make_wheel.py", "inc/common.in", "inc/soil_material
 _VAR_REF = re.compile(r"\$\{(\w+)\}|\bv_(\w+)")
 
 
-def _hashes(d, names):
-    import hashlib
-
-    return {n: hashlib.sha256((d / n).read_bytes()).hexdigest() for n in names}
-
-
 def bed_settings(size, np_, vars_, simdir=None):
     """What a soil bed is made from: the SHA-256 of the bed's engine inputs (contents, not
     times) and the values, after the ``vars_`` overrides, of the size file's variables that
@@ -161,16 +156,7 @@ def bed_settings(size, np_, vars_, simdir=None):
         refs |= {a or b for a, b in _VAR_REF.findall((d / n).read_text())}
     vals = read_size_vars(size, vars_, simdir=d)
     return {"size": size, "np": int(np_), "vars": {k: vals[k] for k in sorted(refs) if k in vals},
-            "inputs": _hashes(d, BED_INPUTS)}
-
-
-def _definitions_hash(path):
-    """SHA-256 of a size file's definitions: comments and spacing left out (the file holds
-    only ``variable`` lines; a corrected comment does not make a run stale)."""
-    import hashlib
-
-    lines = (" ".join(ln.split("#")[0].split()) for ln in Path(path).read_text().splitlines())
-    return hashlib.sha256("\n".join(ln for ln in lines if ln).encode()).hexdigest()
+            "inputs": hashes(d, BED_INPUTS)}
 
 
 def sim_settings(size, np_, vars_, simdir=None):
@@ -181,7 +167,7 @@ def sim_settings(size, np_, vars_, simdir=None):
     d = Path(simdir or SIMDIR)
     name = f"inc/wheel_size_{size}.in"
     return {"size": size, "np": int(np_), "vars": vars_ or "",
-            "inputs": {**_hashes(d, WHEEL_INPUTS), name + " (definitions)": _definitions_hash(d / name)},
+            "inputs": {**hashes(d, WHEEL_INPUTS), name + " (definitions)": definitions_hash(d / name)},
             "bed": bed_settings(size, np_, vars_, simdir=d)}
 
 

@@ -617,3 +617,76 @@ def test_sample_takes_only_the_seed_from_vars(tmp_path):
         simulate(TESTS["iso"], "small", 1, tmp_path / "iso2", tmp_path / "samples",
                  vars_="-var SEED 49979693")
     assert not (tmp_path / "iso2").exists()
+
+
+def test_thesis_run_settings_hash_the_engine_inputs(tmp_path):
+    """A thesis test's run is made from its engine inputs: in.<test> and what it includes (the
+    size file by its definitions), the runner and the mesh maker; an edit of an included file
+    changes its hash, a comment in the size file or an edit of a file the test does not
+    include does not."""
+    import shutil as sh
+
+    from pipelines.inputs import test_inputs
+    from pipelines.run import ROOT
+
+    d = tmp_path / "liggghts"
+    sh.copytree(ROOT / "sims" / "liggghts", d)
+    a = test_inputs("iso", "small", simdir=d)
+    assert a == test_inputs("iso", "small")                          # contents, not the folder
+    assert {"in.iso", "inc/contacts.in", "inc/dumps.in", "inc/params.in", "run.sh",
+            "inc/size_small.in (definitions)"} <= set(a)
+    assert "inc/soil_materials.in" not in a and "in.wheel" not in a
+    (d / "inc" / "soil_materials.in").write_text("# the wheel's soil\n")
+    with open(d / "inc" / "size_small.in", "a") as fh:
+        fh.write("   # a comment\n")
+    assert test_inputs("iso", "small", simdir=d) == a
+    with open(d / "inc" / "params.in", "a") as fh:                   # included by dumps.in
+        fh.write("variable X equal 1\n")
+    b = test_inputs("iso", "small", simdir=d)
+    assert {k for k in a if a[k] != b[k]} == {"inc/params.in"}
+    y = test_inputs("iso", "small", "yade", same_sample=True)
+    assert set(y) == {"iso.py", "common.py", "run.sh", "sample_liggghts.py"}
+
+
+def test_simulate_reruns_on_other_inputs_and_adopts_on_request(tmp_path, monkeypatch, caplog):
+    """A finished run whose marker holds other input hashes (or none: made before they were
+    recorded) is rerun, with a line naming the changed inputs; --adopt-sim takes it as it is
+    and records the adoption and the hashes before."""
+    import logging
+
+    from pipelines import run as R
+
+    samples, rundir = tmp_path / "samples", tmp_path / "iso_small"
+    (samples / "random_small").mkdir(parents=True)
+    (samples / "random_small" / "sample.restart").write_bytes(b"restart")
+    (rundir / "post").mkdir(parents=True)
+    (rundir / "post" / "walls.txt").write_text("# t\n")
+    spec = R.TESTS["iso"]
+    settings = R.sim_settings(spec, "small", 1, None)
+    marker = rundir / "pipeline_sim.json"
+    old = {"settings": settings, "finished": "2026-12-19T10:00:00",
+           "sample_stamp": R._stamp(samples / "random_small" / "sample.restart")}
+    marker.write_text(json.dumps(old))                                 # no inputs recorded
+    monkeypatch.setattr(R.shutil, "which", lambda exe: None)          # a rerun stops here
+    with caplog.at_level(logging.INFO, logger="pipelines"):
+        with pytest.raises(R.PipelineError, match="is not on PATH"):
+            R.simulate(spec, "small", 1, rundir, samples)
+    assert "made from other engine inputs (not recorded), rerunning" in caplog.text
+    marker.write_text(json.dumps(old))
+    done = R.simulate(spec, "small", 1, rundir, samples, adopt=True)
+    assert done["reused"] and done["adopted"]["inputs_before"] is None
+    m = json.loads(marker.read_text())
+    assert m["settings"]["inputs"] == R.inputs.test_inputs("iso", "small")
+    assert m["finished"] == old["finished"] and m["adopted"]["at"]
+    assert R.simulate(spec, "small", 1, rundir, samples)["reused"]    # now it is the same
+    # one input hash off: rerun, naming it; another variable: adoption does not apply
+    m["settings"]["inputs"]["inc/contacts.in"] = "0" * 64
+    marker.write_text(json.dumps(m))
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="pipelines"):
+        with pytest.raises(R.PipelineError, match="is not on PATH"):
+            R.simulate(spec, "small", 1, rundir, samples)
+    assert "made from other engine inputs (inc/contacts.in)" in caplog.text
+    marker.write_text(json.dumps(m))
+    with pytest.raises(R.PipelineError, match="is not on PATH"):
+        R.simulate(spec, "small", 1, rundir, samples, vars_="-var DUMPEVERY 80", adopt=True)
