@@ -216,7 +216,9 @@ def profile_plot(path, items, coord):
             if v is None:
                 continue
             vc, vy = v["coord"], np.asarray(v["cg"], float)
-            ax.plot(vc, vy, "-", lw=1, color=col, label=f"{name}, CG {vname}")
+            win = v.get("window")            # a time-averaged profile: its own window
+            ax.plot(vc, vy, "-", lw=1, color=col, label=f"{name}, CG {vname}" + (
+                f" [{win[0]:.3f}, {win[1]:.3f}] s" if win is not None else ""))
             if v.get("stderr") is not None:
                 se = np.asarray(v["stderr"], float)
                 ax.fill_between(vc, vy - 2 * se, vy + 2 * se, color=col, alpha=0.2, lw=0,
