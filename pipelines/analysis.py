@@ -693,7 +693,6 @@ def _gravity(ctx, s):
         ec = M.rel_error(Pt_c, P_t_ana)
         m["P_t_corrected"] = {"mean_abs": float(abs(ec)), "std_abs": None, "bias": float(ec), "n": 1,
                               "z_probe": z_p, "t": float(t[-1]), "P_cg": Pt_c, "P_ana": P_t_ana}
-        promote(m)
     # u_z of the top layer against the top wall's travel (thesis A.4.6: the probe wall comes
     # down after the relaxation, stops on the top layer and follows it; its travel is the
     # engine's measure of the layer's settlement, independent of the CG input)
@@ -711,7 +710,6 @@ def _gravity(ctx, s):
         prof_u = {"z": s.z, "cg": uz, "z_layer": z_layer, "u_ref": probe["travel"]}
         if ctx.read_frames is not None:
             _u_z_top_variants(ctx, s, m, prof_u, k, c, L, z_layer, probe)
-            promote(m)
     # consistency check, not a result: the same field against the mean displacement of the
     # top-layer particles it was built from
     fp = ctx.first_particles
@@ -728,6 +726,7 @@ def _gravity(ctx, s):
                                   "n_top_particles": int(top.sum()),
                                   "note": "consistency check: CG u_z vs the mean displacement of "
                                           "the particles it averages"}
+    promote(m)              # P_z, P_t and u_z_top take their like-with-like variants
     info = {"z_top": z_top, "p_top": p_top, "rho": rho, "z_probe": z_p, "t_end": float(t[-1])}
     plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx),
             "Pz": {"z": s.z, "cg": P_cg, "szz": szz_cg, "ana": P_ana, "err": err, "lo": zlo,

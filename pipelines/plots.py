@@ -349,7 +349,9 @@ def make_figures(spec, ctx, series, plot, info, sel, outdir):
         if plot.get("uz") is not None:
             u = plot["uz"]
             fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
-            ax.plot(u["z"], u["cg"], "o-", ms=3, color="C3", label="u_z,CG(z)")
+            ax.plot(u["z"], u["cg"], "o-", ms=3, color="C3", label="u_z,CG(z) (slab, plain)")
+            for (vname, v), col in zip((u.get("variants") or {}).items(), ("C2", "C4")):
+                ax.plot(v["z"], v["cg"], "-", lw=1, color=col, label=f"u_z,CG(z) {vname}")
             ax.axvline(u["z_layer"], color="0.5", ls="--", label="top layer")
             ax.axhline(u["u_ref"], color="C0", label="top wall travel (probe)")
             ax.set_xlabel("z (m)")

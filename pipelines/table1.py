@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
+import statistics
 import sys
 from pathlib import Path
 
@@ -30,6 +30,14 @@ EXTRA_ROWS = ("P", "sigma_zz_z", "u_x_z")
 
 class Table1Error(RuntimeError):
     pass
+
+
+def _provenance(test, engine, path, data):
+    """Which code and which run a metrics.json came from (the table's stamp)."""
+    r = data.get("run", {})
+    return {"test": test, "engine": engine, "path": str(path),
+            "commit": (r.get("code") or {}).get("commit"), "dirty": (r.get("code") or {}).get("dirty"),
+            "simulated": (r.get("simulation") or {}).get("finished"), "analysed": r.get("analysed")}
 
 
 def _seed(d):
@@ -70,12 +78,7 @@ def collect(results: Path, size="full"):
                 continue
             except ValueError as e:
                 raise Table1Error(f"{p}: not valid JSON ({e})") from None
-            r = data[eng].get("run", {})
-            sim = r.get("simulation") or {}
-            runs.append({"test": name, "engine": eng, "path": str(p),
-                         "commit": (r.get("code") or {}).get("commit"),
-                         "dirty": (r.get("code") or {}).get("dirty"),
-                         "simulated": sim.get("finished"), "analysed": r.get("analysed")})
+            runs.append(_provenance(name, eng, p, data[eng]))
         if not data:
             missing.append(name)
             continue
@@ -85,13 +88,8 @@ def collect(results: Path, size="full"):
             raise Table1Error(f"{others[str(main_seed)][0]}: the packing of the table's own run "
                               f"({result_dir(results, name, size, 'liggghts')}), seed {main_seed}, "
                               "again: the spread over packings would count it twice")
-        for seed, (p, m) in others.items():
-            r = m.get("run", {})
-            runs.append({"test": name, "engine": "liggghts", "path": str(p), "packing": seed,
-                         "commit": (r.get("code") or {}).get("commit"),
-                         "dirty": (r.get("code") or {}).get("dirty"),
-                         "simulated": (r.get("simulation") or {}).get("finished"),
-                         "analysed": r.get("analysed")})
+        runs += [{**_provenance(name, "liggghts", p, m), "packing": seed}
+                 for seed, (p, m) in others.items()]
         for key in ROWS[spec.kind]:
             th = thesis_entry(spec, key)
             vals = {e: headline(d.get("metrics", {}).get(key)) for e, d in data.items()}
@@ -138,10 +136,9 @@ def _over_packings(key, lig, main_seed, others, th_mean, th_sd):
             vals.append({"seed": seed, "table": False, "mean": mean, "std": sd})
     means = [v["mean"] for v in vals]
     sds = [v["std"] for v in vals if v["std"] is not None]
-    mu = sum(means) / len(means)
-    spread = (math.sqrt(sum((x - mu) ** 2 for x in means) / (len(means) - 1))
-              if len(means) > 1 else None)
-    sd = sum(sds) / len(sds) if sds else None
+    mu = statistics.fmean(means)
+    spread = statistics.stdev(means) if len(means) > 1 else None
+    sd = statistics.fmean(sds) if sds else None
     return {"values": vals, "n": len(vals), "mean": mu, "spread": spread,
             "min": min(means), "max": max(means), "std": sd,
             "verdict": verdict(mu, th_mean, sd, th_sd)}
@@ -228,13 +225,8 @@ def packing_lines(rows):
     pr = [r for r in rows if r.get("packings") and r["quantity"] not in VARIANT_OF]
     if not pr:
         return []
-    seeds = []
-    for r in pr:
-        for v in r["packings"]["values"]:
-            if not v["table"] and v["seed"] not in seeds:
-                seeds.append(v["seed"])
+    seeds = sorted({v["seed"] for r in pr for v in r["packings"]["values"] if not v["table"]})
     table_seeds = sorted({str(v["seed"]) for r in pr for v in r["packings"]["values"] if v["table"]})
-    seeds.sort()
     fmt = lambda r, x: (f"{x:.2f} r̄" if r["quantity"] == "boundary_distance_r"   # noqa: E731
                         else f"{100 * x:.1f} %")
     L = ["", f"Over packings (LIGGGHTS, `make packings`: the same test on packings inserted with "

@@ -36,9 +36,10 @@ def oscillation_periods(wl, t_from, t_to, min_peak=0.2):
 
     The net force on the two walls of axis i, f_i = F_ilo + F_ihi (zero for a packing at rest
     or deforming affinely between them), rings at the period T_i of the packing's mass on the
-    walls' contact springs.  T_i is the lag of the first maximum of f_i's autocorrelation over
-    [t_from, t_to] (linear trend removed) after it first turns negative; None where that
-    maximum is below ``min_peak`` (no oscillation to speak of) or the window is too short.
+    walls' contact springs.  T_i is the lag of the peak of the first positive lobe of f_i's
+    autocorrelation over [t_from, t_to] (linear trend removed) after it first turns negative;
+    None where that peak is below ``min_peak`` (no oscillation to speak of) or the lobe does
+    not close within half the window.
     A velocity window shorter than T_i keeps up to half the oscillation's velocity; one of T_i
     or more averages it out.
 
