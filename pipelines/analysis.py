@@ -710,23 +710,20 @@ def _gravity(ctx, s):
         prof_u = {"z": s.z, "cg": uz, "z_layer": z_layer, "u_ref": probe["travel"]}
         if ctx.read_frames is not None:
             _u_z_top_variants(ctx, s, m, prof_u, k, c, L, z_layer, probe)
-    # consistency check, not a result: the same field against the mean displacement of the
-    # top-layer particles it was built from
+    # consistency check, not a result: the row's field against the mean displacement of the
+    # top-layer particles it was built from (after promote: the profile the row reads)
     fp = ctx.first_particles
+    top_particles = None
     if fp is not None and lp is not None and ok.any():
         z0 = fp["positions"][:, 2]
         top = z0 > z0.max() - ctx.mean_radius
         o = np.argsort(lp["ids"])
         kk = o[np.searchsorted(lp["ids"][o], fp["ids"][top])]
-        u_p = float(np.mean(lp["positions"][kk, 2] - z0[top]))
-        z_pl = float(np.mean(lp["positions"][kk, 2]))
-        u_cg = float(np.interp(z_pl, s.z[ok], uz[ok]))
-        m["u_z_top_particles"] = {"u_particles": u_p, "u_cg": u_cg, "z_layer": z_pl,
-                                  "rel_diff": float(M.rel_error(u_cg, u_p)),
-                                  "n_top_particles": int(top.sum()),
-                                  "note": "consistency check: CG u_z vs the mean displacement of "
-                                          "the particles it averages"}
+        top_particles = (float(np.mean(lp["positions"][kk, 2] - z0[top])),
+                         float(np.mean(lp["positions"][kk, 2])), int(top.sum()))
     promote(m)              # P_z, P_t and u_z_top take their like-with-like variants
+    if top_particles is not None:
+        u_z_top_consistency(m, {"z": s.z, "cg": uz, **(prof_u or {})}, *top_particles)
     info = {"z_top": z_top, "p_top": p_top, "rho": rho, "z_probe": z_p, "t_end": float(t[-1])}
     plot = {"t": t, "cg": cg, "ref": R, "log": _log_series(ctx),
             "Pz": {"z": s.z, "cg": P_cg, "szz": szz_cg, "ana": P_ana, "err": err, "lo": zlo,
@@ -765,6 +762,30 @@ def _u_z_top_variants(ctx, s, m, prof_u, k, c, L, z_layer, probe):
                        if se is not None else None),
             "z_layer": z_layer, "reference": "top wall travel (probe)", **probe}
         prof_u["variants"][name] = {"z": v["coord"], "cg": v["cg"]}
+
+
+def u_z_top_consistency(m, prof_u, u_particles, z_particles, n_top):
+    """``u_z_top_particles``: CG u_z at the top-layer particles' mean height against their mean
+    displacement, on the profile the ``u_z_top`` row reads (its ``promoted_from`` variant, else
+    the slab's plain kernel), with the plain slab's value beside it.  Call after promote()."""
+    def at(p):
+        z, u = np.asarray(p["z"], float), np.asarray(p["cg"], float)
+        ok = np.isfinite(u)
+        return float(np.interp(z_particles, z[ok], u[ok])) if ok.any() else float("nan")
+
+    src = (m.get("u_z_top") or {}).get("promoted_from") or ""
+    name = src.removeprefix("u_z_top_")
+    prof = (prof_u.get("variants") or {}).get(name)
+    u_cg = at(prof) if prof is not None else at(prof_u)
+    u_slab = at(prof_u)
+    m["u_z_top_particles"] = {"u_particles": u_particles, "u_cg": u_cg, "z_layer": z_particles,
+                              "rel_diff": float(M.rel_error(u_cg, u_particles)),
+                              "profile": name if prof is not None else "slab",
+                              "u_cg_slab": u_slab,
+                              "rel_diff_slab": float(M.rel_error(u_slab, u_particles)),
+                              "n_top_particles": n_top,
+                              "note": "consistency check: the row's CG u_z vs the mean displacement "
+                                      "of the particles it averages"}
 
 
 def probe_travel(wl, step, rtol=1e-9):

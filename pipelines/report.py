@@ -435,9 +435,13 @@ def _details(spec, m, r):
                      "end): no `u_z_top`.")
         up = m.get("u_z_top_particles")
         if up:
-            L.append(f"- consistency check (not a result): CG u_z at the mean height of the "
-                     f"{up['n_top_particles']} top-layer particles {up['u_cg']:.4g} m vs their mean "
-                     f"displacement {up['u_particles']:.4g} m ({100 * up['rel_diff']:+.2f} %).")
+            slab = (f"; the slab's plain kernel {up['u_cg_slab']:.4g} m "
+                    f"({100 * up['rel_diff_slab']:+.2f} %)" if up.get("profile", "slab") != "slab"
+                    and up.get("u_cg_slab") is not None else "")
+            L.append(f"- consistency check (not a result): CG u_z ({up.get('profile', 'slab')} profile, "
+                     f"as the row) at the mean height of the {up['n_top_particles']} top-layer "
+                     f"particles {up['u_cg']:.4g} m vs their mean displacement {up['u_particles']:.4g} m "
+                     f"({100 * up['rel_diff']:+.2f} %){slab}.")
         if e and e.get("side_pressure_ratio") is not None and e["side_pressure_ratio"] < 0.05:
             L.append(f"- The side walls carry {100 * e['side_pressure_ratio']:.2g} % of the bottom pressure: "
                      "the lattice transmits no lateral stress, so P = −σ_zz/3 and cannot follow the "

@@ -166,3 +166,11 @@ def test_u_z_top_from_averaged_coordinates_is_exact_where_the_slab_is_biased():
     assert m["u_z_top"]["promoted_from"] == "u_z_top_averaged"
     assert m["u_z_top"]["mean_abs"] < 1e-9 and m["u_z_top_slab"]["u_cg"] == plain
     assert "averaged coordinates" in m["u_z_top"]["label"]
+    # the consistency check reads the row's own profile, with the slab's value beside it
+    prof = {"z": grid.axis(2), "cg": uz, "variants": {}}
+    analysis._u_z_top_variants(ctx, s, {}, prof, 0, 0.5 * hi, hi, z_layer, probe)
+    analysis.u_z_top_consistency(m, prof, u_top, z_layer, 7)
+    up = m["u_z_top_particles"]
+    assert up["profile"] == "averaged" and up["n_top_particles"] == 7
+    assert abs(up["rel_diff"]) < 1e-9 and abs(up["rel_diff_slab"]) > 0.02
+    assert up["u_cg_slab"] == pytest.approx(plain, rel=1e-12)

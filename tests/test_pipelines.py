@@ -442,6 +442,10 @@ def test_gravity_cubic_smoke_probe_wall(work):
     assert mm["sigma_zz_z"]["mean_abs"] < 0.075                # measured 5.0 %
     # the lattice carries no lateral stress: P = −σ_zz/3 is far from ρgh (physics, not CG)
     assert mm["P_z"]["mean_abs"] > 0.5
+    # the consistency check reads the row's profile (measured +0.40 %; the slab's −6.5 %)
+    up = mm["u_z_top_particles"]
+    assert up["profile"] == "averaged" and up["n_top_particles"] == 25
+    assert abs(up["rel_diff"]) < 0.01 and up["rel_diff_slab"] < -0.04
 
 
 @needs_liggghts
