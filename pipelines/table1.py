@@ -35,9 +35,50 @@ class Table1Error(RuntimeError):
 def _provenance(test, engine, path, data):
     """Which code and which run a metrics.json came from (the table's stamp)."""
     r = data.get("run", {})
+    sim = r.get("simulation") or {}
+    dt = (r.get("sim_params") or {}).get("dt")
+    steps = (int(round(r["t_end_s"] / dt)) if dt and r.get("t_end_s") is not None else None)
     return {"test": test, "engine": engine, "path": str(path),
             "commit": (r.get("code") or {}).get("commit"), "dirty": (r.get("code") or {}).get("dirty"),
-            "simulated": (r.get("simulation") or {}).get("finished"), "analysed": r.get("analysed")}
+            "simulated": sim.get("finished"), "analysed": r.get("analysed"),
+            "n_particles": r.get("n_particles"), "steps": steps,
+            "np": (sim.get("settings") or {}).get("np"), "wall_clock_s": sim.get("wall_clock_s"),
+            "sample_created": sim.get("sample_created"), "load_average": sim.get("load_average")}
+
+
+def cost_lines(runs):
+    """What each simulation behind the table cost (the tests' own runs, not the packings):
+    particles, steps, ranks, wall clock and particle-steps per second per rank, with the load
+    average at its start and end (the machine's other work)."""
+    rows = [r for r in runs if "packing" not in r and r.get("wall_clock_s")]
+    if not rows:
+        return []
+    L = ["", "The simulations behind the table (wall clock of the engine's test run; a run "
+         "that made its sample includes it):", "",
+         "| test | engine | particles | steps | ranks | wall clock | particle-steps/s per rank "
+         "| load average (start, end) |", "|---|---|---|---|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: (list(TESTS).index(r["test"]) if r["test"] in TESTS
+                                         else len(TESTS), r["engine"])):
+        n, st, np_ = r.get("n_particles"), r.get("steps"), r.get("np") or 1
+        rate = (f"{n * st / r['wall_clock_s'] / np_:.3g}" if n and st else "—")
+        la = r.get("load_average") or []
+        L.append(f"| {TESTS[r['test']].thesis_column if r['test'] in TESTS else r['test']} | "
+                 f"{r['engine']} | {n if n is not None else '—'} | {st if st is not None else '—'} | "
+                 f"{np_} | {r['wall_clock_s']:.0f} s{' (and its sample)' if r.get('sample_created') else ''} | "
+                 f"{rate} | {', '.join(f'{x:.1f}' for x in la) if la else '—'} |")
+    return L
+
+
+def not_run_lines(runs, missing):
+    """The engines' tests that have not run at this size (beside tests no engine ran)."""
+    ran = {(r["test"], r["engine"]) for r in runs if "packing" not in r}
+    L = []
+    for eng in ENGINES:
+        absent = [t for t in TESTS if t not in missing and (t, eng) not in ran]
+        if absent:
+            L.append(f"{ENGINES[eng].label}: not run at this size: "
+                     + ", ".join(f"`{t}`" for t in absent) + ".")
+    return ["", " ".join(L)] if L else []
 
 
 def _seed(d):
@@ -283,6 +324,8 @@ def render(rows, missing, size, runs=(), heading=True):
               + "; ".join(reg) + "."]
     if missing:
         L += ["", "Not run yet: " + ", ".join(f"`{m}`" for m in missing) + "."]
+    L += not_run_lines(runs, missing)
+    L += cost_lines(runs)
     L += ["", stamp(list(runs))]
     return "\n".join(L) + "\n"
 
