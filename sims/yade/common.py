@@ -221,7 +221,10 @@ def engines(gravity=0.0):
     builtins._cg_yade_step = _step
     O.engines = [
         ForceResetter(),
-        InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Box_Aabb()]),
+        # verletDist -0.1 (bounds grown by 0.1 of the smallest radius) instead of YADE's -0.5:
+        # same contacts (the collider reruns before any pair can touch unseen), half the
+        # candidate pairs; the full-size steps run 1.2-1.4x faster (measured, sims/yade/README.md)
+        InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Box_Aabb()], verletDist=par("VERLET", -0.1)),
         InteractionLoop([Ig2_Sphere_Sphere_ScGeom(), Ig2_Box_Sphere_ScGeom()],
                         [Ip2_FrictMat_FrictMat_MindlinPhys(betan=beta_n(), betas=0.0)],
                         [Law2_ScGeom_MindlinPhys_Mindlin()]),
