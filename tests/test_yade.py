@@ -4,6 +4,7 @@ cross-engine comparison with LIGGGHTS on the same sample, and live YADE runs (sk
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
@@ -379,6 +380,34 @@ def test_live_cubic_iso_run(tmp_path):
     assert rel(s + last.meta["yade_lw_wall_term"], last.meta["yade_getstress"]) < 1e-6
     assert np.allclose(-np.diag(s), p_hertz, rtol=2e-3)
     assert time.time() - t0 < 30
+
+
+@pytest.mark.skipif(not HAVE_YADE, reason="yade is not installed")
+def test_collider_verlet_distance_changes_no_force(tmp_path):
+    """The collider's Verlet distance (VERLET, default -0.1; YADE's own is -0.5) sets how many
+    candidate pairs the interaction loop visits, never which spheres touch: the same iso run
+    with either gives the same wall forces, and run.json records the value used."""
+    run_sh = str(ROOT / "sims" / "yade" / "run.sh")
+    samples = f"SAMPLES={tmp_path / 'samples'}"
+    iso = "THOLD=0.0 TRAMP=0.02 VW=0.05 EPS=0.03 TPOST=0.02 DUMPEVERY=200"
+    runs = {"default": "", "yade": " VERLET=-0.5"}
+    r = subprocess.run([run_sh, "sample_cubic", "VARS=NCUBE=3", samples], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    logs = {}
+    for name, extra in runs.items():
+        out = tmp_path / name
+        r = subprocess.run([run_sh, "iso", "SAMPLE=cubic", f"OUT={out}", f"VARS={iso}{extra}",
+                            samples], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+        logs[name] = read_wall_log(out / "post" / "walls.txt")
+        verlet = json.loads((out / "run.json").read_text())["params"]["VERLET"]
+        assert verlet == (-0.1 if name == "default" else -0.5)
+    forces = [c for c in logs["default"] if c.endswith(("_fx", "_fy", "_fz"))]
+    a = np.array([logs["default"][c] for c in forces])
+    b = np.array([logs["yade"][c] for c in forces])
+    assert a.shape == b.shape and np.abs(a).max() > 0
+    assert np.allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(a).max())
 
 
 def test_window_velocities_in_a_frame(tmp_path):
