@@ -285,6 +285,17 @@ def _why_worse(worse, m):
     return ([""] + L) if L else []
 
 
+def lattice_line(lat):
+    """The report's line on whether the cubic lattice held (``lattice`` of metrics.json)."""
+    mx = lat.get("wall_pressure_spread_max")
+    peak = (f"largest after the walls start pressing {100 * mx:.2g} %" if mx is not None
+            else "the walls never pressed on it")
+    return (f"- Did the lattice hold: the six wall pressures at the end spread by "
+            f"{100 * lat['wall_pressure_spread']:.2g} % of their mean ({peak}; "
+            f"limit {100 * lat['limit']:g} %): {'held' if lat['held'] else 'buckled'} "
+            "(`lattice` in metrics.json).")
+
+
 def _details(spec, m, r):
     L = ["## Details", ""]
     q = m.get("quasi_static")
@@ -330,13 +341,8 @@ def _details(spec, m, r):
         from .sample import describe
 
         L.append(describe(m["sample"]))
-    lat = m.get("lattice")
-    if lat:
-        L.append(f"- Did the lattice hold: the six wall pressures at the end spread by "
-                 f"{100 * lat['wall_pressure_spread']:.2g} % of their mean (largest after the walls "
-                 f"start pressing {100 * (lat['wall_pressure_spread_max'] or float('nan')):.2g} %; "
-                 f"limit {100 * lat['limit']:g} %): {'held' if lat['held'] else 'buckled'} "
-                 "(`lattice` in metrics.json).")
+    if m.get("lattice"):
+        L.append(lattice_line(m["lattice"]))
     h = m.get("heterogeneity")
     if h:
         pct = lambda v: ", ".join(f"{100 * x:+.1f} %" for x in v)          # noqa: E731

@@ -571,6 +571,14 @@ def test_lattice_check_and_the_cubic_tests_wall_restitution():
     bad = lattice_check(_cube_log(p), 0.5)
     assert not bad["held"] and bad["wall_pressure_spread"] == pytest.approx(
         2 * LATTICE_SPREAD / np.mean(np.array(p) / 2e5), rel=1e-9)
+    # the report says what the numbers are: an exactly symmetric lattice (spread 0, as the
+    # full-size LIGGGHTS iso C gives) reads 0 %, not nan; walls that never pressed are said
+    from pipelines.report import lattice_line
+    assert held["wall_pressure_spread_max"] == 0.0
+    line = lattice_line(held)
+    assert "pressing 0 %" in line and "nan" not in line and "held" in line
+    assert "pressing 6.1 %" in lattice_line(bad) and "buckled" in lattice_line(bad)
+    assert "never pressed" in lattice_line(lattice_check(_cube_log([2e5] * 6), 5.0))
     # the lattice test runs LIGGGHTS without wall damping (the seed of its buckling), the
     # random ones with it; YADE gets no LIGGGHTS variables
     s = sim_settings(TESTS["iso-cubic"], "small", 1, "-var DUMPEVERY 160")
