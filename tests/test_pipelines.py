@@ -527,10 +527,16 @@ def test_iso_smoke_yade_beside_liggghts(work):
     np.testing.assert_allclose(f1.meta["window_velocities"],
                                (f1.positions - f0.positions) / (160 * 5e-5), rtol=0, atol=1e-12)
     assert Y.read_frame(post / "frame_0.npz").meta["velocity_window_s"] == 0.0
-    # YADE's packing rings too (measured: periods 6.8, 7.6, 8.4 ms), beyond the 8 ms window
+    # YADE's packing rings too, with periods about the 8 ms window (measured: 6.8, 7.6, 8.4 ms
+    # with the collider's Verlet distance -0.5; 8.0, 7.6, 7.6 ms with -0.1: the same physics,
+    # another chaotic realisation), so either mode may be the one whose window covers the
+    # longest period; the rows take that mode's velocities
     vw = m["metrics"]["velocity_window"]
-    assert vw["mode"] == "displacement" and 0.006 < vw["period_s"] < 0.012
-    assert m["metrics"]["v_x"]["promoted_from"] == "v_x_displacement"
+    assert 0.006 < vw["period_s"] < 0.012
+    covers = vw["windows_s"]["window"] >= vw["period_s"] * (1 - 1e-9)
+    assert vw["mode"] == ("window" if covers else "displacement")
+    assert m["metrics"]["v_x"]["promoted_from"] == f"v_x_{vw['mode']}"
+    assert m["metrics"]["tr_eps_rate"]["promoted_from"] == f"tr_eps_rate_{vw['mode']}"
 
 
 def test_same_sample_needs_liggghts_sample(tmp_path):
