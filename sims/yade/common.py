@@ -222,8 +222,8 @@ def engines(gravity=0.0):
     O.engines = [
         ForceResetter(),
         # verletDist -0.1 (bounds grown by 0.1 of the smallest radius) instead of YADE's -0.5:
-        # same contacts (the collider reruns before any pair can touch unseen), half the
-        # candidate pairs; the full-size steps run 1.2-1.4x faster (measured, sims/yade/README.md)
+        # same contacts (the collider reruns before any pair can touch unseen), about half the
+        # candidate pairs the interaction loop visits (sims/yade/README.md)
         InsertionSortCollider([Bo1_Sphere_Aabb(), Bo1_Box_Aabb()], verletDist=par("VERLET", -0.1)),
         InteractionLoop([Ig2_Sphere_Sphere_ScGeom(), Ig2_Box_Sphere_ScGeom()],
                         [Ip2_FrictMat_FrictMat_MindlinPhys(betan=beta_n(), betas=0.0)],
