@@ -410,6 +410,41 @@ def test_collider_verlet_distance_changes_no_force(tmp_path):
     assert np.allclose(a, b, rtol=1e-9, atol=1e-9 * np.abs(a).max())
 
 
+@pytest.mark.skipif(not HAVE_YADE, reason="yade is not installed")
+def test_gravity_probe_follows_the_highest_sphere_top(tmp_path):
+    """gravity.py's top wall as the thesis' probe: from TPROBE on it comes down at
+    clip(gap / TAUPROBE, VMIN, VPROBE), the gap measured to the highest sphere top (centre +
+    radius), until the packing pushes it with FTOUCH; then it rests on the top layer."""
+    run_sh = str(ROOT / "sims" / "yade" / "run.sh")
+    samples = f"SAMPLES={tmp_path / 'samples'}"
+    out = tmp_path / "grav"
+    for args in (["sample_cubic", "VARS=NCUBE=3"],
+                 ["gravity", "SAMPLE=cubic", f"OUT={out}",
+                  "VARS=TGRAV=0.25 TPROBE=0.1 DUMPEVERY=40"]):
+        r = subprocess.run([run_sh, *args, samples], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    prm = json.loads((out / "run.json").read_text())["params"]
+    tprobe, tau, vmin, vmax, ftouch = (prm[k] for k in ("TPROBE", "TAUPROBE", "VMIN", "VPROBE",
+                                                        "FTOUCH"))
+    moving, resting = [], []
+    for f in sorted((out / "post").glob("frame_*.npz"), key=lambda p: int(p.stem.split("_")[1])):
+        a = np.load(f)
+        gap = a["walls_pos"][5, 2] - (a["pos"][:, 2] + a["radius"]).max()
+        v, F, t = a["walls_vel"][5, 2], a["walls_force"][5, 2], float(a["time"])
+        if t > tprobe + 1e-9 and F < ftouch and not resting:
+            moving.append((v, -min(max(gap / tau, vmin), vmax)))
+        elif resting or F >= ftouch:
+            resting.append((v, gap))
+        else:
+            assert v == 0, (t, v)                # before TPROBE the wall stands still
+    assert len(moving) >= 3 and len(resting) >= 3, (len(moving), len(resting))
+    v, want = np.array(moving).T
+    assert np.all(v < 0) and np.allclose(v, want, rtol=1e-9, atol=0)
+    v, gap = np.array(resting).T
+    r = float(np.load(out / "post" / "frame_0.npz")["radius"].min())
+    assert np.all(v == 0) and np.all(np.abs(gap) < 1e-4 * r), gap
+
+
 def test_window_velocities_in_a_frame(tmp_path):
     """vel_window + velocity_window_s (sims/yade/common.py) reach the frame's meta; one without
     the other, or a negative length, is refused naming the file."""

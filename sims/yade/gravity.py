@@ -30,7 +30,6 @@ nsteps = int(math.ceil(TGRAV / O.dt - 1e-9))
 TPROBE = size_par("TPROBE")
 VPROBE, VMIN, TAUPROBE, FTOUCH = par("VPROBE", 0.1), par("VMIN", 0.002), par("TAUPROBE", 0.02), \
     par("FTOUCH", 0.1)
-SPHERES = [b.id for b in O.bodies if isinstance(b.shape, Sphere)]
 
 
 def control(run):
@@ -38,7 +37,9 @@ def control(run):
     st = O.bodies[5].state
     v = 0.0
     if O.time >= TPROBE and O.forces.f(5)[2] < FTOUCH:
-        ztop = max(O.bodies[i].state.pos[2] + O.bodies[i].shape.radius for i in SPHERES)
+        # the highest sphere top, in C++ (a Python loop over the spheres cost ~37 ms a step at
+        # full size); with cutoff 0 aabbExtrema's maximum is max(pos + r) exactly
+        ztop = utils.aabbExtrema()[1][2]
         v = min(max((st.pos[2] - ztop) / TAUPROBE, VMIN), VPROBE)
     st.vel = Vector3(0, 0, -v)
 
