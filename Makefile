@@ -17,7 +17,7 @@ export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
 .PHONY: help deb venv test coverage bench bench-boundary bench-scale bench-e2e iso-test iso-cubic-test gravity-test gravity-cubic-test \
-        triax-test shear-test all-tests wheel-test wheel-slip packings table1 clean
+        triax-test shear-test all-tests sim-times wheel-test wheel-slip packings table1 clean
 
 help:
 	@echo "make iso-test      isotropic compression test (i), end to end (SIZE=full|small)"
@@ -26,6 +26,7 @@ help:
 	@echo "make wheel-test    loaded, driven wheel on cohesive soil; fields under the wheel"
 	@echo "make wheel-slip    the wheel at SLIPS=0.05,0.1,0.2: sinkage, traction, torque against slip"
 	@echo "make packings      PACKING_TESTS=iso on other packings (SEEDS=...): Table 1's spread over packings"
+	@echo "make sim-times     every test at small size on both engines: sims/yade/README.md's run times"
 	@echo "make bench         field-loop benchmark (103 823 particles, 304 842 contacts, 50^3 grid)"
 	@echo "make bench-scale   frames/s on 1 and 2 Dask workers; 1x, 8x, 27x frame sizes"
 	@echo "make bench-e2e     cg fields end to end from text dumps: start-up, read, loops, write"
@@ -102,6 +103,15 @@ packings: deb venv
 	  $(PY) -m pipelines.run $$t --size $(SIZE) --np $(NP) --workers $(WORKERS) --vars "-var SEED $$s" \
 	        --runs $(RUNS)/packings/$$s --results $(RESULTS)/packings/$$s || exit $$?; done; done
 	$(PY) -m pipelines.table1 --results $(RESULTS) --size $(SIZE)
+
+# sims/yade/README.md's run-time table: every test at SIZE=small on both engines (runs that
+# exist are reused), then the cost table of those runs written into its sim-cost-small block
+SIM_TIMES_TESTS ?= iso iso-cubic gravity gravity-cubic triax shear
+sim-times: deb venv
+	@for e in liggghts yade; do for t in $(SIM_TIMES_TESTS); do echo "sim-times: $$e $$t"; \
+	  $(PY) -m pipelines.run $$t --size small --engine $$e --np 1 --runs $(RUNS) --results $(RESULTS) \
+	        --no-figures -q || exit $$?; done; done
+	$(PY) -m pipelines.table1 --results $(RESULTS) --size small --cost-readme sims/yade/README.md
 
 # Table 1 of the thesis from whatever tests have been run (results/table1.md)
 table1: venv

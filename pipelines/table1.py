@@ -1,6 +1,7 @@
 """Table 1 of the thesis regenerated: every test's headline errors beside the thesis' numbers.
 
     python -m pipelines.table1 [--results results] [--size full|small] [--readme README.md | --no-readme]
+                               [--cost-readme sims/yade/README.md]
 
 Reads ``<results>/<test>[-yade][-small]/metrics.json`` of the tests that have been run and
 writes ``<results>/table1.md`` and ``<results>/table1.json`` (tests not run are listed as such).
@@ -20,7 +21,7 @@ from cg.vtk import atomic_path
 
 from .config import QUANTITY_LABELS, TESTS, VARIANT_OF
 from .jsonio import commit_label
-from .readme import ReadmeError, replace_block
+from .readme import ReadmeError, check, replace_block
 from .report import ROWS, VERDICTS, _pm, count_verdicts, headline, thesis_entry, verdict
 from .run import ENGINES, ROOT, result_dir
 
@@ -338,10 +339,29 @@ def write_readme(readme: Path, block: str):
         raise Table1Error(str(e)) from None
 
 
-def write(results="results", size="full", readme=None):
-    """table1.md/.json in ``results``; the README block too when ``readme`` is given."""
+def cost_block(runs, size):
+    """The ``sim-cost-<size>`` block: the cost table of the tests' runs at this size, both
+    engines, stamped (what sims/yade/README.md shows instead of hand-typed run times)."""
+    L = cost_lines(runs)
+    if not L:
+        raise Table1Error(f"no {size}-size test run has a recorded wall clock: run the tests "
+                          f"first (make all-tests SIZE={size} ENGINE=liggghts|yade)")
+    return "\n".join([f"What each {size}-size test run cost (`make sim-times`; wall clock "
+                      "of the engine's test run; a run that made its sample "
+                      "includes it):", *L[2:], "", stamp(list(runs))]) + "\n"
+
+
+def write(results="results", size="full", readme=None, cost_readme=None):
+    """table1.md/.json in ``results``; the README block too when ``readme`` is given, and the
+    ``sim-cost-<size>`` block of ``cost_readme`` when that is given."""
     results = Path(results)
     rows, missing, runs = collect(results, size)
+    if cost_readme is not None:         # both refusals before anything is written
+        try:
+            check(cost_readme, f"sim-cost-{size}")
+        except ReadmeError as e:
+            raise Table1Error(str(e)) from None
+        cost = cost_block(runs, size)
     stem = "table1" if size == "full" else "table1-small"
     results.mkdir(parents=True, exist_ok=True)
     with atomic_path(results / f"{stem}.json") as tmp:
@@ -357,6 +377,8 @@ def write(results="results", size="full", readme=None):
         Path(tmp).write_text(render(rows, missing, size, runs))
     if readme is not None:
         write_readme(readme, render(rows, missing, size, runs, heading=False))
+    if cost_readme is not None:
+        replace_block(cost_readme, f"sim-cost-{size}", cost)
     return results / f"{stem}.md"
 
 
@@ -367,15 +389,20 @@ def main(argv=None):
     ap.add_argument("--readme", default=str(ROOT / "README.md"),
                     help="README whose table1 block is rewritten (full size only)")
     ap.add_argument("--no-readme", action="store_true", help="write results/table1.* only")
+    ap.add_argument("--cost-readme", default=None,
+                    help="also rewrite this file's sim-cost-<size> block: the runs' cost table "
+                         "(make sim-times writes sims/yade/README.md's)")
     a = ap.parse_args(argv)
     readme = None if (a.no_readme or a.size != "full") else a.readme
     try:
-        print(write(a.results, a.size, readme))
+        print(write(a.results, a.size, readme, a.cost_readme))
     except Table1Error as e:
         print(f"pipelines.table1: error: {e}", file=sys.stderr)
         return 2
     if readme is not None:
         print(f"{readme}: Table 1 block rewritten")
+    if a.cost_readme is not None:
+        print(f"{a.cost_readme}: sim-cost-{a.size} block rewritten")
     return 0
 
 

@@ -1,10 +1,12 @@
 """Table 1 writer (pipelines/table1.py), verdicts and the run parameters read back from the
 simulations (pipelines/simparams.py), on fixture metrics."""
 import json
+from pathlib import Path
 
 import pytest
 
 from pipelines import simparams, table1
+from pipelines.readme import check
 from pipelines.report import count_verdicts, verdict
 from pipelines.run import result_dir
 
@@ -301,3 +303,45 @@ def test_table1_names_each_engines_missing_tests_and_the_runs_cost(tmp_path):
     assert "LIGGGHTS-PUBLIC 3.8.0: not run at this size: `triax`." in text
     assert "YADE 2023.02a: not run at this size: `iso`." in text
     assert "Not run yet: `iso-cubic`, `gravity`" in text
+
+
+def test_cost_readme_block_is_written_from_the_runs_and_refused_without_markers(tmp_path, capsys):
+    """--cost-readme rewrites that file's sim-cost-<size> block with the runs' cost table
+    (sims/yade/README.md's run times, written by make sim-times), stamped; a file without the
+    markers, or no run with a wall clock, is one clear error and the file is left as it was."""
+    res = tmp_path / "results"
+    doc = tmp_path / "YADE.md"
+    doc.write_text("# runs\n\n<!-- sim-cost-small:start -->\nold\n<!-- sim-cost-small:end -->\n\nend\n")
+    for eng, wall in (("liggghts", 4.0), ("yade", 16.0)):
+        d = result_dir(res, "iso", "small", eng)
+        _metrics(d, {"P": {"mean_abs": 0.02, "std_abs": 0.01}})
+        data = json.loads((d / "metrics.json").read_text())
+        data["run"]["n_particles"] = 300
+        data["run"]["simulation"].update({"wall_clock_s": wall, "settings": {"np": 1},
+                                          "load_average": [1.0, 2.0]})
+        data["run"].update({"sim_params": {"dt": 5e-5}, "t_end_s": 0.8})
+        (d / "metrics.json").write_text(json.dumps(data))
+    assert table1.main(["--results", str(res), "--size", "small", "--cost-readme", str(doc)]) == 0
+    text = doc.read_text()
+    assert text.startswith("# runs\n\n<!-- sim-cost-small:start -->\n") and text.endswith("end\n")
+    block = text.split("start -->")[1].split("<!--")[0]
+    assert "old" not in block and "make sim-times" in block
+    # 300 particles x 16000 steps in 4 s and 16 s
+    assert "| Iso, R | liggghts | 300 | 16000 | 1 | 4 s | 1.2e+06 | 1.0, 2.0 |" in block
+    assert "| Iso, R | yade | 300 | 16000 | 1 | 16 s | 3e+05 | 1.0, 2.0 |" in block
+    assert "Written by `make table1` from 2 metrics.json files" in block
+    before = text
+    table1.main(["--results", str(res), "--size", "small", "--cost-readme", str(doc)])
+    assert doc.read_text() == before                       # idempotent
+    bare = tmp_path / "bare.md"
+    bare.write_text("# no markers\n")
+    assert table1.main(["--results", str(res), "--size", "small", "--cost-readme", str(bare)]) == 2
+    assert "sim-cost-small:start" in capsys.readouterr().err and bare.read_text() == "# no markers\n"
+    empty = tmp_path / "empty"
+    assert table1.main(["--results", str(empty), "--size", "small", "--cost-readme", str(doc)]) == 2
+    assert "no small-size test run has a recorded wall clock" in capsys.readouterr().err
+    assert doc.read_text() == before and not empty.exists()
+    # make sim-times writes into sims/yade/README.md, which holds the block
+    readme = Path(table1.ROOT) / "sims" / "yade" / "README.md"
+    assert "sim-cost-small" in readme.read_text()
+    check(readme, "sim-cost-small")
