@@ -7,6 +7,7 @@ STAMP      := $(VENV)/.installed
 SUDO       := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DEB_PKGS   ?= liggghts yade paraview python3-paraview openmpi-bin
 SIZE       ?= full
+ALSO       ?=
 ENGINE     ?= liggghts
 NP         ?= 2
 WORKERS    ?= 1
@@ -17,7 +18,7 @@ export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
 .PHONY: help deb venv test coverage bench bench-boundary bench-scale bench-e2e iso-test iso-cubic-test gravity-test gravity-cubic-test \
-        triax-test shear-test all-tests sim-times wheel-test wheel-slip packings table1 clean
+        triax-test shear-test all-tests sim-times wheel-test wheel-slip packings table1 records clean
 
 help:
 	@echo "make iso-test      isotropic compression test (i), end to end (SIZE=full|small)"
@@ -27,6 +28,8 @@ help:
 	@echo "make wheel-slip    the wheel at SLIPS=0.05,0.1,0.2: sinkage, traction, torque against slip"
 	@echo "make packings      PACKING_TESTS=iso on other packings (SEEDS=...): Table 1's spread over packings"
 	@echo "make sim-times     every test at small size on both engines: sims/yade/README.md's run times"
+	@echo "make table1        Table 1 from the runs in RESULTS (ALSO=records/full: the committed runs too)"
+	@echo "make records       the runs' metrics.json into records/SIZE/ (Table 1's committed sources)"
 	@echo "make bench         field-loop benchmark (103 823 particles, 304 842 contacts, 50^3 grid)"
 	@echo "make bench-scale   frames/s on 1 and 2 Dask workers; 1x, 8x, 27x frame sizes"
 	@echo "make bench-e2e     cg fields end to end from text dumps: start-up, read, loops, write"
@@ -113,9 +116,14 @@ sim-times: deb venv
 	        --no-figures -q || exit $$?; done; done
 	$(PY) -m pipelines.table1 --results $(RESULTS) --size small --cost-readme sims/yade/README.md
 
-# Table 1 of the thesis from whatever tests have been run (results/table1.md)
+# Table 1 of the thesis from whatever tests have been run (results/table1.md); ALSO=records/full
+# takes the tests not in $(RESULTS) from the committed records of earlier runs
 table1: venv
-	$(PY) -m pipelines.table1 --results $(RESULTS) --size $(SIZE)
+	$(PY) -m pipelines.table1 --results $(RESULTS) $(addprefix --also ,$(ALSO)) --size $(SIZE)
+
+# the metrics.json of the runs in $(RESULTS) into records/$(SIZE)/ (committed: Table 1's sources)
+records: venv
+	$(PY) -m pipelines.records --results $(RESULTS) --size $(SIZE)
 
 clean:
 	rm -rf $(RESULTS) .pytest_cache

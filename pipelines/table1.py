@@ -1,10 +1,13 @@
 """Table 1 of the thesis regenerated: every test's headline errors beside the thesis' numbers.
 
-    python -m pipelines.table1 [--results results] [--size full|small] [--readme README.md | --no-readme]
-                               [--cost-readme sims/yade/README.md]
+    python -m pipelines.table1 [--results results] [--also records/full ...] [--size full|small]
+                               [--readme README.md | --no-readme] [--cost-readme sims/yade/README.md]
 
 Reads ``<results>/<test>[-yade][-small]/metrics.json`` of the tests that have been run and
 writes ``<results>/table1.md`` and ``<results>/table1.json`` (tests not run are listed as such).
+A test ``<results>`` has not run is taken from the first ``--also`` folder that has it (the
+committed records of earlier full-size runs, ``records/full``, written by
+``python -m pipelines.records``): the table names which runs came from where.
 At full size it also writes the table into README.md between the ``<!-- table1:start -->`` and
 ``<!-- table1:end -->`` markers, stamped with the commits and dates of the runs it came from,
 so that the README's numbers are always the ones the code produced.
@@ -86,45 +89,66 @@ def _seed(d):
     return ((d or {}).get("metrics", {}).get("sample") or {}).get("insertion_seed")
 
 
-def packing_runs(results: Path, name, size="full"):
+def packing_runs(results: Path, name, size="full", also=()):
     """{seed folder: metrics} of test ``name`` (LIGGGHTS) on the other packings,
-    ``<results>/packings/<seed>/<test>/metrics.json`` (``make packings``)."""
+    ``<results>/packings/<seed>/<test>/metrics.json`` (``make packings``); a packing not in
+    ``results`` is taken from the first folder of ``also`` that has it."""
     out = {}
-    for d in sorted((Path(results) / "packings").glob("*")):
-        p = result_dir(d, name, size, "liggghts") / "metrics.json"
-        if not p.is_file():
-            continue
-        try:
-            m = json.loads(p.read_text())
-        except ValueError as e:
-            raise Table1Error(f"{p}: not valid JSON ({e})") from None
-        seed = _seed(m)
-        if seed is not None and str(seed) != d.name:
-            raise Table1Error(f"{p}: its packing was inserted with seed {seed}, but it lies in "
-                              f"the folder of packing {d.name}")
-        out[d.name] = (p, m)
-    return out
+    for root in (results, *also):
+        for d in sorted((Path(root) / "packings").glob("*")):
+            p = result_dir(d, name, size, "liggghts") / "metrics.json"
+            if d.name in out or not p.is_file():
+                continue
+            out[d.name] = _read_packing(p, d)
+    return dict(sorted(out.items()))
 
 
-def collect(results: Path, size="full"):
+def _read_packing(p, d):
+    try:
+        m = json.loads(p.read_text())
+    except ValueError as e:
+        raise Table1Error(f"{p}: not valid JSON ({e})") from None
+    seed = _seed(m)
+    if seed is not None and str(seed) != d.name:
+        raise Table1Error(f"{p}: its packing was inserted with seed {seed}, but it lies in "
+                          f"the folder of packing {d.name}")
+    return p, m
+
+
+def find_metrics(results: Path, name, size, engine, also=()):
+    """The metrics.json of one test and engine: ``results``' own, else the first of ``also``
+    (other results folders, e.g. the committed records of earlier runs) that has one."""
+    for root in (results, *also):
+        p = result_dir(root, name, size, engine) / "metrics.json"
+        if p.is_file():
+            return p
+    return None
+
+
+def collect(results: Path, size="full", also=()):
     """(rows, missing, runs): one row per reported quantity, the tests with no metrics, and
-    the provenance of every metrics.json used."""
+    the provenance of every metrics.json used.  A test and engine not run in ``results`` is
+    taken from the first folder of ``also`` that has it (its provenance names the file)."""
     rows, missing, runs = [], [], []
     for name, spec in TESTS.items():
         data = {}
         for eng in ENGINES:
-            p = result_dir(results, name, size, eng) / "metrics.json"
+            p = find_metrics(results, name, size, eng, also)
+            if p is None:
+                continue
             try:
                 data[eng] = json.loads(p.read_text())
-            except OSError:
-                continue
+            except OSError as e:
+                raise Table1Error(f"{p}: cannot be read ({e.strerror})") from None
             except ValueError as e:
                 raise Table1Error(f"{p}: not valid JSON ({e})") from None
+            if not isinstance(data[eng], dict):
+                raise Table1Error(f"{p}: not a metrics.json (its top level is not an object)")
             runs.append(_provenance(name, eng, p, data[eng]))
         if not data:
             missing.append(name)
             continue
-        others = packing_runs(results, name, size) if "liggghts" in data else {}
+        others = packing_runs(results, name, size, also) if "liggghts" in data else {}
         main_seed = _seed(data.get("liggghts"))
         if others and main_seed is not None and str(main_seed) in others:
             raise Table1Error(f"{others[str(main_seed)][0]}: the packing of the table's own run "
@@ -295,7 +319,21 @@ def packing_lines(rows):
     return L
 
 
-def render(rows, missing, size, runs=(), heading=True):
+def also_lines(runs, also):
+    """Which runs came from the other folders (``--also``), named per folder."""
+    L = []
+    for root in also:
+        root = Path(root)
+        got = [r for r in runs if Path(r["path"]).is_relative_to(root)]
+        if got:
+            names = [f"{TESTS[r['test']].thesis_column if r['test'] in TESTS else r['test']} "
+                     f"{r['engine']}" + (f" (packing {r['packing']})" if "packing" in r else "")
+                     for r in got]
+            L.append(f"From `{root}` (runs not in the results folder): " + ", ".join(names) + ".")
+    return ["", " ".join(L)] if L else []
+
+
+def render(rows, missing, size, runs=(), heading=True, also=()):
     n = count_verdicts(rows)
     half = count_halved(rows)
     L = [f"# Table 1 regenerated ({size} size)", ""] if heading else []
@@ -327,6 +365,7 @@ def render(rows, missing, size, runs=(), heading=True):
         L += ["", "Not run yet: " + ", ".join(f"`{m}`" for m in missing) + "."]
     L += not_run_lines(runs, missing)
     L += cost_lines(runs)
+    L += also_lines(runs, also)
     L += ["", stamp(list(runs))]
     return "\n".join(L) + "\n"
 
@@ -351,11 +390,15 @@ def cost_block(runs, size):
                       "includes it):", *L[2:], "", stamp(list(runs))]) + "\n"
 
 
-def write(results="results", size="full", readme=None, cost_readme=None):
+def write(results="results", size="full", readme=None, cost_readme=None, also=()):
     """table1.md/.json in ``results``; the README block too when ``readme`` is given, and the
-    ``sim-cost-<size>`` block of ``cost_readme`` when that is given."""
+    ``sim-cost-<size>`` block of ``cost_readme`` when that is given.  ``also``: folders laid
+    out like ``results`` whose runs stand in for the tests ``results`` has not run."""
     results = Path(results)
-    rows, missing, runs = collect(results, size)
+    for a in also:
+        if not Path(a).is_dir():
+            raise Table1Error(f"--also {a}: no such folder")
+    rows, missing, runs = collect(results, size, also)
     if cost_readme is not None:         # both refusals before anything is written
         try:
             check(cost_readme, f"sim-cost-{size}")
@@ -374,9 +417,9 @@ def write(results="results", size="full", readme=None, cost_readme=None):
                                             if (op := over_packings(rows)) else {})},
                                         indent=2) + "\n")
     with atomic_path(results / f"{stem}.md") as tmp:
-        Path(tmp).write_text(render(rows, missing, size, runs))
+        Path(tmp).write_text(render(rows, missing, size, runs, also=also))
     if readme is not None:
-        write_readme(readme, render(rows, missing, size, runs, heading=False))
+        write_readme(readme, render(rows, missing, size, runs, heading=False, also=also))
     if cost_readme is not None:
         replace_block(cost_readme, f"sim-cost-{size}", cost)
     return results / f"{stem}.md"
@@ -386,6 +429,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m pipelines.table1", description=__doc__.split("\n\n")[0])
     ap.add_argument("--results", default="results")
     ap.add_argument("--size", default="full", choices=["full", "small"])
+    ap.add_argument("--also", action="append", default=[], metavar="DIR",
+                    help="take the tests --results has not run from this folder (laid out like "
+                         "it, e.g. records/full: python -m pipelines.records); repeatable, the "
+                         "first that has a test wins")
     ap.add_argument("--readme", default=str(ROOT / "README.md"),
                     help="README whose table1 block is rewritten (full size only)")
     ap.add_argument("--no-readme", action="store_true", help="write results/table1.* only")
@@ -395,7 +442,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     readme = None if (a.no_readme or a.size != "full") else a.readme
     try:
-        print(write(a.results, a.size, readme, a.cost_readme))
+        print(write(a.results, a.size, readme, a.cost_readme, a.also))
     except Table1Error as e:
         print(f"pipelines.table1: error: {e}", file=sys.stderr)
         return 2
