@@ -549,6 +549,8 @@ def analyse_run(spec, size, rundir, resdir, setup, writer, timings, sim_info, qu
 
     try:
         metrics["sample"] = sample_stats.statistics(r0, ref.box_lengths(wl)[0], sim_info.get("sample"))
+        metrics["sample"]["fingerprint"] = {**sample_stats.fingerprint(first.positions, r0),
+                                            "step": int(first.step)}
     except ValueError as e:
         raise PipelineError(str(e)) from None
     return report.write_outputs(spec, resdir, metrics, run_info, figs, other=other)

@@ -14,7 +14,10 @@ metrics.json (``sample``) and report.md instead of only in the run time.
 - the sample's own run time (``runtime.txt``, where the engine's runner wrote one) and its
   number of steps and simulated time (the ``SAMPLE done at step N t T`` line of its
   ``screen.txt``) and its time step (``SAMPLE time step DT s``, which may differ from the
-  tests' own: they set theirs after reading the sample).
+  tests' own: they set theirs after reading the sample);
+- the packing's fingerprint (``fingerprint``): a few order-free moments of the first frame's
+  spheres, so that two runs (two engines, or runs kept from different days in
+  ``records/``) can be checked to start from the same packing.
 """
 from __future__ import annotations
 
@@ -27,6 +30,45 @@ from .jsonio import read_text, runtime_seconds
 
 P0 = 1000.0            # thesis App. A.2: the random sample is made at 1 kPa
 TOLERANCE = 0.05       # "within 5 % of 1.0 kPa"
+
+
+# two runs start from the same packing when their fingerprints agree to this fraction of the
+# mean radius: the text dumps' 6 significant digits move a moment by ~1e-7 r, another
+# packing of the same protocol by ~1e-2 r
+FINGERPRINT_TOL_R = 1e-4
+
+
+def fingerprint(positions, radii) -> dict:
+    """Order-free moments of a packing: the number of spheres, their mean radius r̄, the
+    volume-weighted centroid c = Σ r³ x / Σ r³ and radius of gyration
+    g = (Σ r³ |x − c|² / Σ r³)^½, and the volume-weighted mean of each coordinate's cube about
+    c (which tells apart packings with the same c and g)."""
+    x = np.asarray(positions, float)
+    r = np.asarray(radii, float)
+    if x.ndim != 2 or x.shape[1] != 3 or x.shape[0] != r.size or r.size == 0:
+        raise ValueError(f"fingerprint: {x.shape[0] if x.ndim else 0} positions for {r.size} radii")
+    w = r ** 3 / np.sum(r ** 3)
+    c = w @ x
+    dx = x - c
+    return {"n": int(r.size), "mean_radius_m": float(r.mean()),
+            "centroid_m": [float(v) for v in c],
+            "gyration_m": float(np.sqrt(w @ np.sum(dx * dx, axis=1))),
+            "skew_m3": [float(v) for v in w @ dx ** 3]}
+
+
+def same_packing(a: dict, b: dict, tol_r=FINGERPRINT_TOL_R):
+    """Whether two fingerprints are of the same packing (None when either is missing)."""
+    if not a or not b:
+        return None
+    if a["n"] != b["n"]:
+        return False
+    r = 0.5 * (a["mean_radius_m"] + b["mean_radius_m"])
+    g = 0.5 * (a["gyration_m"] + b["gyration_m"])
+    # a shift dx of the spheres moves the skew by ~3 g² dx: compared as that length
+    lengths = [a["mean_radius_m"] - b["mean_radius_m"], a["gyration_m"] - b["gyration_m"],
+               *np.subtract(a["centroid_m"], b["centroid_m"]),
+               *np.subtract(a["skew_m3"], b["skew_m3"]) / (3.0 * g * g)]
+    return bool(np.max(np.abs(lengths)) <= tol_r * r)
 
 
 def _last_servo_row(path: Path):

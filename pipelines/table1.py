@@ -115,6 +115,41 @@ def _read_packing(p, d):
     return p, m
 
 
+def _fingerprint(d):
+    return ((d or {}).get("metrics", {}).get("sample") or {}).get("fingerprint")
+
+
+def _same_packing(data):
+    """Whether the engines' runs of a test started from the same packing (their first frames'
+    fingerprints, pipelines/sample.py); None where a run has no fingerprint."""
+    from .sample import same_packing
+
+    if len(data) < 2:
+        return None
+    fps = [_fingerprint(d) for d in data.values()]
+    return same_packing(*fps[:2])
+
+
+def packing_match_lines(rows):
+    """Which tests' two engine runs started from the same packing, which did not."""
+    by = {}
+    for r in rows:
+        if "same_packing" in r:
+            by.setdefault(r["same_packing"], []).append(r["column"])
+    if not by:
+        return []
+    parts = []
+    names = lambda v: ", ".join(dict.fromkeys(by[v]))     # noqa: E731
+    if True in by:
+        parts.append(f"the same packing: {names(True)}")
+    if False in by:
+        parts.append(f"**different packings**: {names(False)}")
+    if None in by:
+        parts.append(f"not known (a run without the fingerprint): {names(None)}")
+    return ["", "The two engines' runs started from (first frames' packing fingerprints, "
+            "`pipelines/sample.py`) " + "; ".join(parts) + "."]
+
+
 def find_metrics(results: Path, name, size, engine, also=()):
     """The metrics.json of one test and engine: ``results``' own, else the first of ``also``
     (other results folders, e.g. the committed records of earlier runs) that has one."""
@@ -148,6 +183,7 @@ def collect(results: Path, size="full", also=()):
         if not data:
             missing.append(name)
             continue
+        same = _same_packing(data)
         others = packing_runs(results, name, size, also) if "liggghts" in data else {}
         main_seed = _seed(data.get("liggghts"))
         if others and main_seed is not None and str(main_seed) in others:
@@ -184,7 +220,8 @@ def collect(results: Path, size="full", also=()):
                          "thesis_mean": th_mean, "thesis_std": th_sd,
                          **{f"{e}_verdict": verdict(v[0], th_mean, v[1], th_sd) for e, v in vals.items()},
                          "verdict": verdict(lig[0], th_mean, lig[1], th_sd),
-                         "n_particles": {e: d.get("run", {}).get("n_particles") for e, d in data.items()}})
+                         "n_particles": {e: d.get("run", {}).get("n_particles") for e, d in data.items()},
+                         **({"same_packing": same} if len(data) > 1 else {})})
             if others and lig[0] is not None:
                 rows[-1]["packings"] = _over_packings(key, lig, main_seed, others, th_mean, th_sd)
     return rows, missing, runs
@@ -356,6 +393,7 @@ def render(rows, missing, size, runs=(), heading=True, also=()):
     if other:
         L += ["", "¹ That engine's run measured the row another way than the label says (older "
               "dumps without what the label's variant needs): " + ", ".join(other) + "."]
+    L += packing_match_lines(rows)
     L += packing_lines(rows)
     reg = region_lines(rows)
     if reg:

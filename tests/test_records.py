@@ -87,3 +87,28 @@ def test_table1_takes_the_tests_not_run_from_the_records_and_names_them(tmp_path
     alone = table1.write(res, "full").read_text()
     assert "From `" not in alone and "YADE 2023.02a: not run at this size" in alone
     assert table1.main(["--results", str(res), "--no-readme", "--also", str(tmp_path / "nope")]) == 2
+
+
+def test_table1_says_whether_the_engines_started_from_the_same_packing(tmp_path):
+    """Runs kept from different days must be like with like: Table 1 compares the two engines'
+    first-frame fingerprints per test and names the tests on different packings."""
+    import numpy as np
+
+    from pipelines.sample import fingerprint
+
+    rng = np.random.default_rng(5)
+    x, r = rng.uniform(0, 0.6, (500, 3)), rng.uniform(0.012, 0.02, 500)
+    fp = fingerprint(x, r)
+    other = fingerprint(rng.uniform(0, 0.6, (500, 3)), r)
+    res = tmp_path / "results"
+    for test, yfp in (("iso", fp), ("triax", other), ("shear", None)):
+        _run(res, test, "liggghts", {"P": {"mean_abs": 0.01}, "sample": {"fingerprint": fp}})
+        _run(res, test, "yade", {"P": {"mean_abs": 0.01}, "sample": {"fingerprint": yfp}})
+    _run(res, "gravity", "liggghts", {"P": {"mean_abs": 0.01}, "sample": {"fingerprint": fp}})
+    text = table1.write(res, "full").read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("The two engines' runs started"))
+    assert ("the same packing: Iso, R; **different packings**: Triax, R; not known (a run "
+            "without the fingerprint): Shear, R.") in line
+    data = json.loads((res / "table1.json").read_text())
+    same = {r["test"]: r.get("same_packing", "absent") for r in data["rows"]}
+    assert same == {"iso": True, "triax": False, "shear": None, "gravity": "absent"}

@@ -61,3 +61,33 @@ def test_bad_servo_log_names_the_file(tmp_path, rows, msg):
     d = _servo(tmp_path, rows)
     with pytest.raises(ValueError, match=rf"servo\.txt.*{msg}"):
         sample.statistics([0.5], [1, 1, 1], d)
+
+
+def _packing(seed, n=2000):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(0.0, 0.6, (n, 3)), rng.uniform(0.012, 0.02, n)
+
+
+def test_fingerprint_tells_the_same_packing_from_another():
+    """Two runs from one packing agree whatever the order of the spheres and the text dumps'
+    6 significant digits; another packing of the same protocol, a shift of 1e-3 r̄ or a
+    sphere more do not."""
+    x, r = _packing(1)
+    fp = sample.fingerprint(x, r)
+    assert fp["n"] == 2000 and fp["mean_radius_m"] == pytest.approx(r.mean(), rel=1e-12)
+    w = r ** 3 / np.sum(r ** 3)
+    np.testing.assert_allclose(fp["centroid_m"], w @ x, rtol=1e-12)
+    assert fp["gyration_m"] == pytest.approx(np.sqrt(w @ np.sum((x - w @ x) ** 2, axis=1)), rel=1e-12)
+    order = np.random.default_rng(2).permutation(2000)
+    as_text = lambda a: np.array([float(f"{v:g}") for v in a.ravel()]).reshape(a.shape)  # noqa: E731
+    assert sample.same_packing(fp, sample.fingerprint(as_text(x[order]), as_text(r[order])))
+    x2, r2 = _packing(3)
+    assert not sample.same_packing(fp, sample.fingerprint(x2, r2))
+    assert not sample.same_packing(fp, sample.fingerprint(x + 1e-3 * r.mean(), r))
+    assert not sample.same_packing(fp, sample.fingerprint(np.vstack([x, x[:1]]), np.r_[r, r[:1]]))
+    # the same centroid and gyration, mirrored: only the third moments tell it apart
+    c = np.asarray(fp["centroid_m"])
+    assert not sample.same_packing(fp, sample.fingerprint(2 * c - x, r))
+    assert sample.same_packing(fp, None) is None
+    with pytest.raises(ValueError, match="3 positions for 2000 radii"):
+        sample.fingerprint(x[:3], r)
