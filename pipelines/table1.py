@@ -27,6 +27,7 @@ from .jsonio import commit_label
 from .readme import ReadmeError, check, replace_block
 from .report import ROWS, VERDICTS, _pm, count_verdicts, headline, thesis_entry, verdict
 from .run import ENGINES, ROOT, result_dir
+from .sample import same_packing
 
 # rows without a thesis number that Table 1 keeps beside the thesis' quantities
 EXTRA_ROWS = ("P", "sigma_zz_z", "u_x_z")
@@ -120,14 +121,9 @@ def _fingerprint(d):
 
 
 def _same_packing(data):
-    """Whether the engines' runs of a test started from the same packing (their first frames'
-    fingerprints, pipelines/sample.py); None where a run has no fingerprint."""
-    from .sample import same_packing
-
-    if len(data) < 2:
-        return None
-    fps = [_fingerprint(d) for d in data.values()]
-    return same_packing(*fps[:2])
+    """Whether the two engines' runs of a test started from the same packing (their first
+    frames' fingerprints, pipelines/sample.py); None where a run has no fingerprint."""
+    return same_packing(*(_fingerprint(data.get(e)) for e in ENGINES))
 
 
 def packing_match_lines(rows):
