@@ -48,7 +48,17 @@ def _provenance(test, engine, path, data):
             "simulated": sim.get("finished"), "analysed": r.get("analysed"),
             "n_particles": r.get("n_particles"), "steps": steps,
             "np": (sim.get("settings") or {}).get("np"), "wall_clock_s": sim.get("wall_clock_s"),
-            "sample_created": sim.get("sample_created"), "load_average": sim.get("load_average")}
+            "sample_created": sim.get("sample_created"),
+            "sample_source": (sim.get("settings") or {}).get("sample_source"),
+            "load_average": sim.get("load_average")}
+
+
+def _sample_note(r):
+    """What the wall clock includes beside the test: a sample the engine made, or (YADE started
+    from the LIGGGHTS packing) only that packing's conversion, which takes seconds."""
+    if not r.get("sample_created"):
+        return ""
+    return " (and converting the LIGGGHTS sample)" if r.get("sample_source") else " (and its sample)"
 
 
 def cost_lines(runs):
@@ -69,7 +79,7 @@ def cost_lines(runs):
         la = r.get("load_average") or []
         L.append(f"| {TESTS[r['test']].thesis_column if r['test'] in TESTS else r['test']} | "
                  f"{r['engine']} | {n if n is not None else '—'} | {st if st is not None else '—'} | "
-                 f"{np_} | {r['wall_clock_s']:.0f} s{' (and its sample)' if r.get('sample_created') else ''} | "
+                 f"{np_} | {r['wall_clock_s']:.0f} s{_sample_note(r)} | "
                  f"{rate} | {', '.join(f'{x:.1f}' for x in la) if la else '—'} |")
     return L
 

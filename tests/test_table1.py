@@ -283,24 +283,30 @@ def test_report_says_why_a_variant_row_loses_from_the_run_itself():
 def test_table1_names_each_engines_missing_tests_and_the_runs_cost(tmp_path):
     """Beside the rows: which engine has not run which test at this size, and what each
     simulation behind the table cost (particle-steps per second per rank from its own run)."""
-    def run(d, np_, wall, t_end, created=False):
+    def run(d, np_, wall, t_end, created=False, source=None):
         _metrics(d, {"P": {"mean_abs": 0.02, "std_abs": 0.01}})
         data = json.loads((d / "metrics.json").read_text())
-        data["run"]["simulation"].update({"wall_clock_s": wall, "settings": {"np": np_},
+        settings = {"np": np_} if source is None else {"np": np_, "sample_source": source}
+        data["run"]["simulation"].update({"wall_clock_s": wall, "settings": settings,
                                           "load_average": [2.0, 3.5], "sample_created": created})
         data["run"].update({"sim_params": {"dt": 5e-5}, "t_end_s": t_end})
         (d / "metrics.json").write_text(json.dumps(data))
 
     run(result_dir(tmp_path, "iso", "full", "liggghts"), 2, 185.0, 1.2, created=True)
     run(result_dir(tmp_path, "triax", "full", "yade"), 1, 7160.0, 2.3115)
+    # YADE from the LIGGGHTS packing: its "new" sample is that packing converted, not made
+    run(result_dir(tmp_path, "shear", "full", "yade"), 1, 3134.0, 1.0, created=True,
+        source="/runs/samples/random_full")
     text = table1.write(tmp_path, "full").read_text()
     lines = {ln.split("|")[1].strip() + "/" + ln.split("|")[2].strip(): ln
              for ln in text.splitlines() if ln.startswith("| ") and ln.count("|") == 9}
     iso, tri = lines["Iso, R/liggghts"], lines["Triax, R/yade"]
     assert "| 24764 | 24000 | 2 | 185 s (and its sample) | 1.61e+06 | 2.0, 3.5 |" in iso
+    shear = [ln for k, ln in lines.items() if k.endswith("/yade") and "3134 s" in ln]
+    assert len(shear) == 1 and "3134 s (and converting the LIGGGHTS sample) |" in shear[0]
     assert "| 24764 | 46230 | 1 | 7160 s | 1.6e+05 |" in tri
     # iso ran with LIGGGHTS only, triax with YADE only; the tests no engine ran stay "not run yet"
-    assert "LIGGGHTS-PUBLIC 3.8.0: not run at this size: `triax`." in text
+    assert "LIGGGHTS-PUBLIC 3.8.0: not run at this size: `triax`, `shear`." in text
     assert "YADE 2023.02a: not run at this size: `iso`." in text
     assert "Not run yet: `iso-cubic`, `gravity`" in text
 
