@@ -39,16 +39,18 @@ help:
 deb:
 	@missing=""; for p in $(DEB_PKGS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \
-	  echo "installing Debian packages:$$missing"; \
+	  echo "installing Debian packages:$$missing"; t0=$$(date +%s); \
 	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get update -qq && \
-	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null \
+	  || exit $$?; echo "Debian packages installed in $$(( $$(date +%s) - t0 )) s"; \
 	fi
 
 $(STAMP): pyproject.toml
-	@test -x $(PY) || $(PY_BOOT) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test,dask,pipelines,netcdf]'
-	@touch $@
+	@t0=$$(date +%s); set -e; test -x $(PY) || $(PY_BOOT) -m venv $(VENV); \
+	echo "$(PY) -m pip install -e '.[test,dask,pipelines,netcdf]'"; \
+	$(PY) -m pip install -q --upgrade pip; \
+	$(PY) -m pip install -q -e '.[test,dask,pipelines,netcdf]'; \
+	touch $@; echo "venv $(VENV) built in $$(( $$(date +%s) - t0 )) s"
 
 venv: $(STAMP)
 
