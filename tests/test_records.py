@@ -112,3 +112,28 @@ def test_table1_says_whether_the_engines_started_from_the_same_packing(tmp_path)
     data = json.loads((res / "table1.json").read_text())
     same = {r["test"]: r.get("same_packing", "absent") for r in data["rows"]}
     assert same == {"iso": True, "triax": False, "shear": None, "gravity": "absent"}
+
+
+def _table1_block(text):
+    from pipelines.readme import markers
+
+    start, end = markers("table1")
+    block = text[text.index(start) + len(start):text.index(end)]
+    # which runs came from the records depends on what results/ held when the block was made
+    kept = [ln for ln in block.splitlines() if "(runs not in the results folder)" not in ln]
+    return [ln for i, ln in enumerate(kept) if ln or i == 0 or kept[i - 1]]   # blank runs as one
+
+
+def test_readme_table1_is_what_the_committed_records_give(tmp_path):
+    """README's Table 1 block is code's output from records/full: regenerated from the
+    committed records alone it is the same, line for line (only the line naming which runs
+    came from the records may differ). A hand edit of the block, or a record changed without
+    regenerating the table, fails here."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    committed = (root / "README.md").read_text()
+    readme = tmp_path / "README.md"
+    readme.write_text(committed)
+    table1.write(tmp_path / "results", "full", readme=readme, also=[root / "records" / "full"])
+    assert _table1_block(readme.read_text()) == _table1_block(committed)
