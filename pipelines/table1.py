@@ -443,12 +443,23 @@ def write(results="results", size="full", readme=None, cost_readme=None, also=()
         if not Path(a).is_dir():
             raise Table1Error(f"--also {a}: no such folder")
     rows, missing, runs = collect(results, size, also)
-    if cost_readme is not None:         # both refusals before anything is written
-        try:
-            check(cost_readme, f"sim-cost-{size}")
-        except ReadmeError as e:
-            raise Table1Error(str(e)) from None
+    # the refusals come before anything is written
+    for path, name in ((readme, "table1"), (cost_readme, f"sim-cost-{size}")):
+        if path is not None:
+            try:
+                check(path, name)
+            except ReadmeError as e:
+                raise Table1Error(str(e)) from None
+    if cost_readme is not None:
         cost = cost_block(runs, size)
+    if not runs:
+        # an empty table would wipe README's block and read as a result: refuse, and say where
+        # the committed runs are
+        rec = ROOT / "records" / size
+        hint = (f" (the committed runs: make table1 ALSO={rec.relative_to(ROOT)})"
+                if rec.is_dir() and not also else "")
+        raise Table1Error(f"{results}{''.join(f', {a}' for a in also)}: no finished {size}-size "
+                          f"run of any test, nothing to tabulate{hint}")
     stem = "table1" if size == "full" else "table1-small"
     results.mkdir(parents=True, exist_ok=True)
     with atomic_path(results / f"{stem}.json") as tmp:

@@ -351,3 +351,23 @@ def test_cost_readme_block_is_written_from_the_runs_and_refused_without_markers(
     readme = Path(table1.ROOT) / "sims" / "yade" / "README.md"
     assert "sim-cost-small" in readme.read_text()
     check(readme, "sim-cost-small")
+
+
+def test_table1_with_no_runs_is_refused_and_leaves_the_readme(tmp_path, capsys):
+    """No finished run in --results (a fresh clone's `make table1` without ALSO): one line naming
+    the folder and where the committed runs are; README's block and results/ are left alone."""
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n\n<!-- table1:start -->\nthe table\n<!-- table1:end -->\n")
+    before = readme.read_text()
+    rc = table1.main(["--results", str(tmp_path / "results"), "--readme", str(readme)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert f"{tmp_path / 'results'}: no finished full-size run of any test" in err
+    assert "make table1 ALSO=records/full" in err
+    assert readme.read_text() == before and not (tmp_path / "results" / "table1.md").exists()
+    # runs in --also count: a tmp records folder with one run is tabulated
+    rec = tmp_path / "rec"
+    _metrics(result_dir(rec, "iso", "full", "liggghts"), {"P": {"mean_abs": 0.02, "std_abs": 0.01}})
+    assert table1.main(["--results", str(tmp_path / "results"), "--also", str(rec),
+                        "--readme", str(readme)]) == 0
+    assert readme.read_text() != before
