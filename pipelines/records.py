@@ -5,7 +5,8 @@ without rerunning them.
                                 [--only TEST[:ENGINE] ...]
 
 The full-size runs of the six thesis tests on both engines take longer on a small machine
-than one working session has (Table 1's cost table gives each run's wall clock), and the simulations and results are not kept (they are hundreds of megabytes).
+than one working session has (Table 1's cost table gives each run's wall clock), and the
+simulations and results are not kept (they are hundreds of megabytes).
 Each run's ``metrics.json`` (a few kilobytes: the errors, the run's settings, its code,
 sample, wall clock and dates) is what Table 1 is made from.  This copies them from
 ``<results>`` into ``records/<size>/``, laid out like ``<results>``

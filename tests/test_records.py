@@ -120,8 +120,7 @@ def _table1_block(text):
     start, end = markers("table1")
     block = text[text.index(start) + len(start):text.index(end)]
     # which runs came from the records depends on what results/ held when the block was made
-    kept = [ln for ln in block.splitlines() if "(runs not in the results folder)" not in ln]
-    return [ln for i, ln in enumerate(kept) if ln or i == 0 or kept[i - 1]]   # blank runs as one
+    return [ln for ln in block.splitlines() if ln and "(runs not in the results folder)" not in ln]
 
 
 def test_readme_table1_is_what_the_committed_records_give(tmp_path):
